@@ -1,0 +1,55 @@
+# xcheck: `make demo` and `make test` install what is missing, then run.
+#   make demo                      paired SPH + OpenFOAM duct case and its report
+#   make test                      the test suite
+#   make compare SCENE=... [SET="key=value ..."] [NP=2]
+#   make run SCENE=... METHOD=sph|foam [SET=...] [NP=2]
+#   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
+#   make calibrate                 re-measure the SPH wall offset (sph_case/wall_offset.json)
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+SCENE  ?= scenes/duct.toml
+METHOD ?= sph
+NP     ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 2 ] && n=2; echo $$n)
+SET    ?=
+SETS   := $(foreach s,$(SET),--set $(s))
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup openfoam demo test compare run bench calibrate clean
+
+setup: $(STAMP) openfoam
+
+$(STAMP): pyproject.toml requirements.lock
+	$(PYTHON) -m venv $(VENV) || { $(SUDO) apt-get update && $(SUDO) apt-get install -y python3-venv && $(PYTHON) -m venv $(VENV); }
+	$(BIN)/pip install --quiet -r requirements.lock
+	$(BIN)/pip install --quiet --no-deps -e .
+	touch $@
+
+# Debian's OpenFOAM v1912 (binaries in /usr/bin); xcheck sets its environment itself.
+openfoam:
+	@command -v pimpleFoam >/dev/null 2>&1 || { \
+	  echo "installing Debian's openfoam (apt)"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openfoam; }
+
+demo: setup
+	$(BIN)/xcheck compare scenes/duct.toml --np $(NP)
+
+test: setup
+	$(BIN)/python -m pytest -ra --durations=10
+
+compare: setup
+	$(BIN)/xcheck compare $(SCENE) $(SETS) --np $(NP)
+
+run: setup
+	$(BIN)/xcheck run $(SCENE) --method $(METHOD) $(SETS) --np $(NP)
+
+bench: setup
+	$(BIN)/xcheck bench $(SCENE) $(SETS) --np $(NP)
+
+calibrate: setup
+	$(BIN)/xcheck calibrate-walls --np 1
+
+clean:
+	rm -rf $(VENV) *.egg-info

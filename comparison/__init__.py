@@ -1,0 +1,1 @@
+"""Comparison layer: analytic references, common-grid resampling, errors, report, bench."""

@@ -1,0 +1,62 @@
+"""Analytic references: rectangular-duct Poiseuille series and plane Poiseuille.
+
+Duct: body force g along x, half-widths A (y) and B (z), origin at the centre,
+  u(y,z) = 16 g A^2/(nu pi^3) sum_{n odd} (-1)^((n-1)/2)/n^3
+           [1 - cosh(n pi z/2A)/cosh(n pi B/2A)] cos(n pi y/2A).
+Integrating term by term gives the mean velocity used to turn a Reynolds number into g.
+"""
+import numpy as np
+
+DEFAULT_TERMS = 401          # odd n up to this; the tail is below 2e-6 of the centreline value
+
+
+def _odd(n_max: int) -> np.ndarray:
+    return np.arange(1, n_max + 1, 2, dtype=float)
+
+
+def _cosh_ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """cosh(a)/cosh(b) for 0 <= |a| <= b without overflow."""
+    a = np.abs(a)
+    return np.exp(a - b) * (1 + np.exp(-2 * a)) / (1 + np.exp(-2 * b))
+
+
+def duct_velocity(y, z, width, height, body_force, nu, n_max=DEFAULT_TERMS):
+    """Streamwise velocity at (y, z) measured from the duct centre (SI or any consistent units)."""
+    y, z = np.broadcast_arrays(np.asarray(y, float), np.asarray(z, float))
+    A, B = width / 2, height / 2
+    n = _odd(n_max).reshape((-1,) + (1,) * y.ndim)
+    k = n * np.pi / (2 * A)
+    terms = ((-1) ** ((n - 1) / 2) / n**3
+             * (1 - _cosh_ratio(k * z, k * B)) * np.cos(k * y))
+    return 16 * body_force * A**2 / (nu * np.pi**3) * terms.sum(axis=0)
+
+
+def duct_mean_velocity(width, height, body_force, nu, n_max=DEFAULT_TERMS):
+    A, B = width / 2, height / 2
+    n = _odd(n_max)
+    terms = 2 / (n**4 * np.pi) - 4 * A * np.tanh(n * np.pi * B / (2 * A)) / (n**5 * np.pi**2 * B)
+    return 16 * body_force * A**2 / (nu * np.pi**3) * terms.sum()
+
+
+def hydraulic_diameter(width, height):
+    return 2 * width * height / (width + height)
+
+
+def body_force_for_reynolds(reynolds, width, height, nu):
+    """Body force (acceleration) that gives Re = U_mean D_h / nu in the duct."""
+    u_mean = reynolds * nu / hydraulic_diameter(width, height)
+    return u_mean / duct_mean_velocity(width, height, 1.0, nu)
+
+
+def reynolds(u_mean, width, height, nu):
+    return u_mean * hydraulic_diameter(width, height) / nu
+
+
+def slowest_decay_time(width, height, nu):
+    """e-folding time of the slowest viscous mode of the duct: start-up and steady-state clock."""
+    return 1.0 / (nu * np.pi**2 * (1 / width**2 + 1 / height**2))
+
+
+def plane_poiseuille(z, gap, body_force, nu):
+    """Plates at z = +-gap/2."""
+    return body_force / (2 * nu) * ((gap / 2) ** 2 - np.asarray(z, float) ** 2)

@@ -1,0 +1,107 @@
+"""Bench: error against the duct series versus wall time, several resolutions of each method.
+
+The levels are data (`levels()`): SPH refines spacing and kernel cutoff together (h/dx fixed,
+so the same wall calibration applies); OpenFOAM refines the cells across. One invocation runs
+them all, then writes bench.csv, bench.png (log-log) and bench.html with the observed order of
+convergence of each method (least-squares slope of log error against log resolution length).
+"""
+from __future__ import annotations
+
+import csv
+import html
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from comparison.report import LABELS, worst  # noqa: E402
+from xcheck import record as records  # noqa: E402
+
+
+def levels(scene) -> list[tuple[str, str, object, float]]:
+    """(method, label, scene of that level, resolution length [m]) for every bench run."""
+    out = []
+    for factor in scene["bench.sph_refinements"]:
+        level = scene.with_values({"sph.spacing": scene.spacing * factor,
+                                   "sph.smoothing_length": scene.h * factor})
+        out.append(("sph", f"dx{level.spacing * 1e6:.3g}um", level, level.spacing))
+    for cells in scene["bench.foam_cells_across"]:
+        level = scene.with_values({"foam.cells_across": int(cells)})
+        out.append(("foam", f"n{int(cells)}", level, min(scene["channel.width"], scene["channel.height"]) / cells))
+    return out
+
+
+def observed_order(lengths, errors) -> float:
+    """Slope of log(error) against log(resolution length); NaN with fewer than two points."""
+    good = [(l, e) for l, e in zip(lengths, errors) if e and e > 0]
+    if len(good) < 2:
+        return float("nan")
+    x, y = np.log([g[0] for g in good]), np.log([g[1] for g in good])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def run(scene, run_dir: Path, np_ranks: int, run_method) -> dict:
+    rows = []
+    for method, label, level, length in levels(scene):
+        record, _ = run_method(level, method, run_dir / f"{method}-{label}", np_ranks)
+        rows.append({"method": method, "level": label, "resolution_m": length, "status": record.status,
+                     "l2_error": record.errors.get("l2"), "max_error": record.errors.get("max"),
+                     "wall_time_s": record.wall_time_s,
+                     "size": record.counts.get("atoms", record.counts.get("cells"))})
+        if record.status == "interrupted":
+            break
+    orders = {m: observed_order([r["resolution_m"] for r in rows if r["method"] == m and r["status"] == "ok"],
+                                [r["l2_error"] for r in rows if r["method"] == m and r["status"] == "ok"])
+              for m in ("sph", "foam")}
+    with open(run_dir / "bench.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _plot(run_dir / "bench.png", scene, rows, orders)
+    _html(run_dir / "bench.html", scene, rows, orders)
+    summary = {"command": "bench", "status": worst([r["status"] for r in rows]), "scene": scene.summary(),
+               "rows": rows, "observed_order": orders,
+               "files": {"table": "bench.csv", "plot": "bench.png", "report": "bench.html"}}
+    records.write_summary(run_dir, summary)
+    return summary
+
+
+def _plot(path: Path, scene, rows, orders) -> None:
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for method, marker in (("sph", "o-"), ("foam", "s-")):
+        ok = [r for r in rows if r["method"] == method and r["status"] == "ok"]
+        if ok:
+            ax.loglog([r["wall_time_s"] for r in ok], [r["l2_error"] for r in ok], marker,
+                      label=f"{LABELS[method]} (order {orders[method]:.2f})")
+            for r in ok:
+                ax.annotate(r["level"], (r["wall_time_s"], r["l2_error"]), fontsize=7,
+                            textcoords="offset points", xytext=(4, 4))
+    ax.set_xlabel("wall time [s]")
+    ax.set_ylabel("relative L2 error vs duct series")
+    ax.set_title(f"{scene.name}: error versus run time")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _html(path: Path, scene, rows, orders) -> None:
+    header = "".join(f"<th>{k}</th>" for k in rows[0])
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r.values()) + "</tr>" for r in rows)
+    order_text = ", ".join(f"{LABELS[m]} {o:.2f}" for m, o in orders.items())
+    path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>xcheck bench</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:3px 8px}}</style></head><body>
+<h1>xcheck bench: {html.escape(scene.name)}</h1><p>Observed order of convergence (L2): {order_text}.</p>
+<table><tr>{header}</tr>{body}</table><p><img src="bench.png" alt="error versus wall time"></p></body></html>
+""")
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
