@@ -21,8 +21,14 @@ def _cosh_ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def duct_velocity(y, z, width, height, body_force, nu, n_max=DEFAULT_TERMS):
-    """Streamwise velocity at (y, z) measured from the duct centre (SI or any consistent units)."""
+    """Streamwise velocity at (y, z) measured from the duct centre (SI or any consistent units).
+
+    The series is symmetric in (y, W) <-> (z, H); it is summed with its cosines across the
+    shorter side, where it converges fastest (the other way a wide duct needs ~W/H more terms).
+    """
     y, z = np.broadcast_arrays(np.asarray(y, float), np.asarray(z, float))
+    if width > height:
+        return duct_velocity(z, y, height, width, body_force, nu, n_max)
     A, B = width / 2, height / 2
     n = _odd(n_max).reshape((-1,) + (1,) * y.ndim)
     k = n * np.pi / (2 * A)
@@ -32,7 +38,7 @@ def duct_velocity(y, z, width, height, body_force, nu, n_max=DEFAULT_TERMS):
 
 
 def duct_mean_velocity(width, height, body_force, nu, n_max=DEFAULT_TERMS):
-    A, B = width / 2, height / 2
+    A, B = min(width, height) / 2, max(width, height) / 2
     n = _odd(n_max)
     terms = 2 / (n**4 * np.pi) - 4 * A * np.tanh(n * np.pi * B / (2 * A)) / (n**5 * np.pi**2 * B)
     return 16 * body_force * A**2 / (nu * np.pi**3) * terms.sum()

@@ -145,6 +145,7 @@ def lammps_command(np_ranks: int) -> list[str]:
 
 THERMO = re.compile(r"^\s*(\d+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\d+)\s*$")
 CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
+HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
 
 
 def parse_log(text: str) -> dict:
@@ -157,7 +158,7 @@ def parse_log(text: str) -> dict:
     checks = [tuple(float(v) for v in m.groups()) for m in map(CHECK.match, lines) if m]
     return {"rows": rows, "checks": checks, "errors": [line for line in lines if line.startswith("ERROR")],
             "steady": "XCHECK steady" in lines, "done": "XCHECK done" in lines,
-            "halted": any("Fix halt condition" in line for line in lines),
+            "halted": next((int(float(m[1])) for m in map(HALT.search, lines) if m), 0),
             "lost": any("Lost atoms" in line for line in lines), "wall_time": _total_wall_time(text)}
 
 
@@ -268,11 +269,16 @@ def _classify(record: RunRecord, parsed: dict, returncode: int, run_dir: Path) -
     record.diagnostics["lammps_wall_time_s"] = parsed["wall_time"]
     nan = len(rows) and not np.all(np.isfinite(rows[:, 1:]))
     if parsed["halted"] or parsed["lost"] or nan:
-        symptom = ("NaN in thermo output" if nan else
-                   f"lost atoms ({record.diagnostics.get('lost_atoms', '?')})" if parsed["lost"] else
-                   f"density spread {record.diagnostics.get('density_spread', math.nan):.3g} "
-                   f"> {BLOWUP_DENSITY_SPREAD:g} or lost atoms")
-        record.status, record.message = "unstable", f"blow-up detected: {symptom}; no field written"
+        symptoms = []
+        if parsed["halted"] & 1:
+            symptoms.append(f"density spread past {BLOWUP_DENSITY_SPREAD:g}")
+        if parsed["halted"] & 2 or parsed["lost"]:
+            symptoms.append("lost atoms")
+        if nan:
+            symptoms.append("NaN in thermo output")
+        step = record.diagnostics.get("steps", 0)
+        record.status = "unstable"
+        record.message = f"blow-up detected after step {step}: {', '.join(symptoms)}; no field written"
         (run_dir / "field.dump").unlink(missing_ok=True)
     elif returncode != 0 or not parsed["done"]:
         last = parsed["errors"][-1] if parsed["errors"] else f"lmp exited with status {returncode}"

@@ -12,6 +12,7 @@ Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -165,7 +166,12 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt           # a killed run (SIGTERM, e.g. a batch system) is an interrupted one
+
+
 def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
     args = parser().parse_args(argv)
     if getattr(args, "np", 1) < 1:
         say(f"--np = {args.np}: allowed: >= 1")

@@ -81,7 +81,11 @@ SCHEMA: dict[str, Key] = {
     "sph.spacing": _key("float", AUTO, "lattice spacing dx [m] (auto: h/3)", positive),
     "sph.sound_speed_factor": _key("float", 10.0, "c0 = factor x analytic centreline velocity",
                                    (lambda v: v >= 1, ">= 1")),
-    "sph.dt_factor": _key("float", 1.0, "time step as a fraction of the stability limit", fraction),
+    "sph.dt_factor": _key("float", 1.0, "time step as a fraction of the stability limit "
+                          "(up to 10 with sph.stress_test)", (lambda v: 0 < v <= 10, "in (0, 1], or (0, 10] "
+                                                              "with sph.stress_test = true")),
+    "sph.stress_test": _key("bool", False, "allow time steps above the stability limit, to see the "
+                            "blow-up detected (stability sweeps)"),
     "sph.dt": _key("float", AUTO, "time step [s] (auto: dt_factor x stability limit)", positive),
     "sph.wall_treatment": _key("str", "calibrated", "calibrated: walls moved in by the measured offset; "
                                "none: stock walls", choices=("calibrated", "none")),
@@ -135,6 +139,9 @@ def _coerce(key: str, spec: Key, value: Any) -> tuple[Any, str | None]:
     elif spec.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             return None, bad + "expected a whole number"
+    elif spec.kind == "bool":
+        if not isinstance(value, bool):
+            return None, bad + "expected true or false"
     elif spec.kind == "str":
         if value not in spec.choices:
             return None, bad + f"expected one of {', '.join(spec.choices)}"
@@ -322,9 +329,13 @@ def _check_relations(scene: Scene, given: set[str]) -> list[str]:
     cells = scene.foam_cells()
     if not scene.has_particle and min(cells) < MIN_ACROSS:
         errors.append(f"foam.cells_across = {v['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}")
-    if "sph.dt" in given and v["sph.dt"] > scene.dt_limit:
+    if not v["sph.stress_test"] and v["sph.dt_factor"] > 1:
+        errors.append(f"sph.dt_factor = {v['sph.dt_factor']!r}: above the stability limit, allowed: in (0, 1] "
+                      "(or set sph.stress_test = true to see the blow-up detected)")
+    if "sph.dt" in given and v["sph.dt"] > scene.dt_limit and not v["sph.stress_test"]:
         errors.append(f"sph.dt = {v['sph.dt']!r}: above the stability limit, allowed: <= {scene.dt_limit:.4g} s "
-                      f"(min of 0.125 h/c0, {VISCOUS_ACOUSTIC:g} nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g))")
+                      f"(min of 0.125 h/c0, {VISCOUS_ACOUSTIC:g} nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g)); "
+                      "sph.stress_test = true allows it")
     if scene.sph_periodic_length < 2 * scene.h + 0.5e-6 * 2:
         errors.append(f"sph.periodic_length = {scene.sph_periodic_length!r}: allowed: >= 2 h + 1 um "
                       "(kernel and neighbour skin)")

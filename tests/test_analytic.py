@@ -1,0 +1,44 @@
+"""The rectangular-duct series: truncation, its integral, and its known limits."""
+import numpy as np
+import pytest
+
+from comparison import analytic
+
+W, H, NU = 20e-6, 10e-6, 1e-6
+
+
+def test_series_truncation_is_below_two_parts_per_million():
+    full = analytic.duct_velocity(0, 0, W, H, 1.0, NU, n_max=4001)
+    assert abs(analytic.duct_velocity(0, 0, W, H, 1.0, NU) - full) / full < 2e-6
+
+
+def test_mean_velocity_is_the_integral_of_the_field():
+    y = np.linspace(-W / 2, W / 2, 1601)
+    z = np.linspace(-H / 2, H / 2, 801)
+    u = analytic.duct_velocity(*np.meshgrid(y, z, indexing="ij"), W, H, 1.0, NU)
+    integral = np.trapezoid(np.trapezoid(u, z, axis=1), y) / (W * H)
+    assert integral == pytest.approx(analytic.duct_mean_velocity(W, H, 1.0, NU), rel=1e-5)
+
+
+def test_square_duct_peak_over_mean_is_2_096():
+    ratio = analytic.duct_velocity(0, 0, H, H, 1.0, NU) / analytic.duct_mean_velocity(H, H, 1.0, NU)
+    assert ratio == pytest.approx(2.0962, abs=2e-4)
+
+
+def test_wide_duct_tends_to_plane_poiseuille():
+    gap = H
+    z = np.linspace(-gap / 2, gap / 2, 11)
+    wide = analytic.duct_velocity(0 * z, z, 200 * gap, gap, 1.0, NU)
+    np.testing.assert_allclose(wide, analytic.plane_poiseuille(z, gap, 1.0, NU), rtol=1e-6, atol=1e-12)
+
+
+def test_no_slip_on_every_wall():
+    s = np.linspace(-0.5, 0.5, 7)
+    for y, z in ((s * W, -H / 2 + 0 * s), (s * W, H / 2 + 0 * s), (-W / 2 + 0 * s, s * H)):
+        assert np.max(np.abs(analytic.duct_velocity(y, z, W, H, 1.0, NU))) < 1e-6 * analytic.duct_velocity(
+            0, 0, W, H, 1.0, NU)
+
+
+def test_body_force_for_reynolds_round_trip():
+    g = analytic.body_force_for_reynolds(50, W, H, NU)
+    assert analytic.reynolds(analytic.duct_mean_velocity(W, H, g, NU), W, H, NU) == pytest.approx(50)

@@ -1,0 +1,132 @@
+"""Tiny real runs of both engines: physics against the duct series and against each other."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from comparison import analytic, bench
+from foam_cases import case as foam
+from sph_case import case as sph
+from sph_case import walls
+from xcheck.cli import main, run_method
+from tests.conftest import DUCT
+
+pytestmark = pytest.mark.engine
+FAST_SPH = ["flow.reynolds=5"]          # the demo duct at a lower Re: same grid, a third of the steps
+
+
+def summary(path):
+    return json.loads((path / "summary.json").read_text())
+
+
+# --- OpenFOAM ------------------------------------------------------------------------------
+def test_foam_demo_resolution_within_one_percent(duct, tmp_path):
+    record, _ = run_method(duct(), "foam", tmp_path)
+    assert record.status == "ok" and record.diagnostics["steady"]
+    assert record.errors["l2"] <= 0.01
+    assert record.diagnostics["reynolds_reached"] == pytest.approx(10, rel=0.01)
+
+
+def test_foam_second_order_convergence(duct, tmp_path):
+    """Error at the cell centres themselves (no resampling) falls as the square of the cell size."""
+    errors, lengths = [], []
+    for cells in (5, 10, 20):
+        scene = duct(f"foam.cells_across={cells}")
+        record, samples = foam.run(scene, tmp_path / str(cells), say=lambda _: None)
+        y, z = samples["points"].T
+        exact = analytic.duct_velocity(y - scene["channel.width"] / 2, z - scene["channel.height"] / 2,
+                                       scene["channel.width"], scene["channel.height"], scene.body_force, scene.nu)
+        errors.append(np.sqrt(np.mean((samples["u"] - exact) ** 2) / np.mean(exact**2)))
+        lengths.append(1 / cells)
+    assert 1.8 <= bench.observed_order(lengths, errors) <= 2.2
+
+
+def test_foam_parallel_matches_serial(duct, tmp_path):
+    scene = duct("foam.cells_across=10")
+    _, serial = run_method(scene, "foam", tmp_path / "serial", 1)
+    record, parallel = run_method(scene, "foam", tmp_path / "parallel", 2)
+    assert record.ranks == 2 and (tmp_path / "parallel/case/processor1").is_dir()
+    np.testing.assert_allclose(parallel, serial, rtol=1e-6)
+
+
+def test_foam_aspect_ratio_three_by_set(duct, tmp_path):
+    record, _ = run_method(duct("channel.width=30e-6", "outputs.write=['foam_vtk']"), "foam", tmp_path)
+    assert record.counts["cells_y"] == 3 * record.counts["cells_z"]
+    assert record.errors["l2"] <= 0.01
+    assert list((tmp_path / "case/VTK").glob("*.vtk")) and not (tmp_path / "velocity.vtr").exists()
+
+
+# --- SPH -------------------------------------------------------------------------------------
+def test_stock_walls_act_wider_than_the_duct(duct, tmp_path):
+    """The offset the calibration removes: stock walls give a centreline well above the series."""
+    scene = duct(*FAST_SPH, "sph.wall_treatment=none", "outputs.write=['sph_particles']")
+    record, _ = run_method(scene, "sph", tmp_path)
+    assert record.status == "ok" and record.diagnostics["wall_offset_m"] == 0
+    assert record.errors["centreline"] > 0.10
+    # it wrote what it was asked for (the particles) and nothing else (no field, no raw dump)
+    import pyvista
+    assert pyvista.read(tmp_path / "particles.vtp").n_points == record.counts["fluid_atoms"]
+    assert not (tmp_path / "velocity.vtr").exists() and not (tmp_path / "field.dump").exists()
+
+
+def test_wall_calibration_reproduces_the_stored_table(tmp_path):
+    """One calibration point rerun: the stored offset still describes this LAMMPS build."""
+    scene = walls.calibration_scene(walls.CALIBRATION_H, 3.0)
+    record, samples = sph.run(scene, tmp_path, plates=True, say=lambda _: None)
+    fit = walls.fit_offset(scene, samples)
+    assert fit["offset_m"] == pytest.approx(walls.offset(scene.h, scene.spacing), abs=0.01 * scene.h)
+    assert 0.15 < fit["offset_over_h"] < 0.3          # ~0.2 h, as seen in the probes
+
+
+def test_blow_up_is_detected_and_not_written(duct, tmp_path):
+    scene = duct("flow.reynolds=50", "sph.stress_test=true", "sph.dt_factor=7.5")
+    record, field = run_method(scene, "sph", tmp_path)
+    assert record.status == "unstable" and field is None
+    assert "density spread" in record.message or "lost atoms" in record.message
+    assert not (tmp_path / "field.dump").exists() and not (tmp_path / "velocity.vtr").exists()
+    assert summary(tmp_path)["status"] == "unstable" and (tmp_path / "log.lammps").exists()
+
+
+def test_interrupted_run_keeps_logs_and_says_so(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "xcheck.cli", "run", str(DUCT), "--method", "sph",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (out / "log.lammps").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 130
+    result = summary(out)
+    assert result["status"] == "interrupted" and (out / "log.lammps").stat().st_size > 0
+
+
+# --- both, through the command line ------------------------------------------------------------
+def test_compare_sph_and_foam_against_series_and_each_other(tmp_path, capsys):
+    out = tmp_path / "compare"
+    code = main(["compare", str(DUCT), "--np", "2", "--out", str(out)] + sum((["--set", s] for s in FAST_SPH), []))
+    err = capsys.readouterr().err
+    assert code == 0 and "sph: t =" in err               # progress shown while SPH runs
+    result = summary(out)
+    c = result["comparison"]
+    assert c["foam_vs_analytic"]["l2"] <= 0.01
+    assert c["sph_vs_analytic"]["l2"] <= 0.02 and c["sph_vs_foam"]["l2"] <= 0.02
+    assert result["pass"] is True
+    sph_record = result["methods"]["sph"]
+    assert sph_record["ranks"] == 2 and sph_record["diagnostics"]["lost_atoms"] == 0
+    assert sph_record["diagnostics"]["density_spread"] < 0.01 and sph_record["diagnostics"]["steady"]
+    html = (out / "report.html").read_text()
+    assert "profiles.png" in html and "error_maps.png" in html and (out / "error_maps.png").stat().st_size > 0
+    import pyvista
+    mesh = pyvista.read(out / "fields.vtr")
+    assert {"u_analytic", "u_sph", "u_foam"} <= set(mesh.point_data.keys())
+    assert not (out / "sph/particles.vtp").exists() and not (out / "foam/case/VTK").exists()
+
+    # a run folder is never overwritten: the same --out is refused and the results stay
+    assert main(["compare", str(DUCT), "--out", str(out)]) == 2
+    assert summary(out) == result

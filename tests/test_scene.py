@@ -1,0 +1,137 @@
+"""Scene validation: every bad value gives one line naming the key, the value and what is allowed."""
+import pytest
+
+from xcheck import scene as scenes
+from xcheck.cli import main
+from tests.conftest import DUCT
+
+
+def errors_of(*overrides):
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.load(DUCT, list(overrides))
+    return caught.value.lines
+
+
+@pytest.mark.parametrize("override, key, value, allowed", [
+    ("channel.width=-20e-6", "channel.width", "-2e-05", "> 0"),
+    ("channel.height=0", "channel.height", "0", "> 0"),
+    ("flow.reynolds=5000", "flow.reynolds", "5000", "laminar"),
+    ("flow.reynolds=0", "flow.reynolds", "0", "laminar"),
+    ("sph.dt_factor=1.5", "sph.dt_factor", "1.5", "(0, 1]"),
+    ("sph.dt_factor=20", "sph.dt_factor", "20", "(0, 1]"),
+    ("sph.stress_test=1", "sph.stress_test", "1", "true or false"),
+    ("foam.cells_across=2", "foam.cells_across", "2", ">= 3"),
+    ("sph.wall_treatment=adami", "sph.wall_treatment", "adami", "calibrated, none"),
+    ("outputs.write=['movie']", "outputs.write", "movie", "velocity_vtk"),
+    ("run.steady_tolerance=0.5", "run.steady_tolerance", "0.5", "(0, 0.1]"),
+    ("channel.width='wide'", "channel.width", "wide", "number"),
+])
+def test_bad_value_names_key_value_and_allowed(override, key, value, allowed):
+    lines = errors_of(override)
+    assert len(lines) == 1
+    assert lines[0].startswith(key) and value in lines[0] and allowed in lines[0]
+
+
+def test_unknown_key_is_refused_with_the_known_ones():
+    [line] = errors_of("channel.depth=1e-6")
+    assert line.startswith("channel.depth") and "unknown key" in line and "channel.width" in line
+
+
+def test_unknown_section_is_refused():
+    [line] = errors_of("solver.cfl=0.3")
+    assert "unknown key" in line and "known sections" in line
+
+
+def test_time_step_above_the_stability_limit():
+    scene = scenes.load(DUCT)
+    [line] = errors_of(f"sph.dt={scene.dt_limit * 1.01}")
+    assert line.startswith("sph.dt") and "stability limit" in line and f"{scene.dt_limit:.4g}" in line
+    assert scenes.load(DUCT, [f"sph.dt={scene.dt_limit * 0.99}"]).dt < scene.dt_limit
+
+
+def test_resolution_below_three_particles_across():
+    [line] = errors_of("sph.spacing=4e-6", "sph.smoothing_length=4e-6")
+    assert line.startswith("sph.spacing = 4e-06") and "2.50 particles" in line and "at least 3" in line
+
+
+def test_particle_that_does_not_fit():
+    [line] = errors_of("particle.semi_axes=[4e-6, 2e-6, 2e-6]", "particle.center=[20e-6, 10e-6, 1e-6]")
+    assert line.startswith("particle.center") and "does not fit along z" in line
+
+
+def test_particle_must_be_prolate_and_complete():
+    [line] = errors_of("particle.semi_axes=[1e-6, 2e-6, 2e-6]", "particle.center=[20e-6, 10e-6, 5e-6]")
+    assert line.startswith("particle.semi_axes") and "prolate" in line
+    [line] = errors_of("particle.semi_axes=[2e-6, 1e-6, 1e-6]")
+    assert "particle.center" in line
+
+
+def test_particle_gap_below_three_particles():
+    [line] = errors_of("particle.semi_axes=[2e-6, 1e-6, 1e-6]", "particle.center=[20e-6, 10e-6, 2.5e-6]")
+    assert "particles across the smallest gap (particle.center" in line
+
+
+def test_exactly_one_of_reynolds_and_body_force():
+    [line] = errors_of("flow.body_force=1e5")
+    assert "exactly one of flow.reynolds or flow.body_force" in line
+
+
+def test_body_force_beyond_laminar():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.build({"channel.width": 20e-6, "channel.height": 10e-6, "channel.length": 40e-6,
+                      "flow.body_force": 1e9})
+    [line] = caught.value.lines
+    assert line.startswith("flow.body_force = 1000000000.0") and "Re <=" in line
+
+
+def test_missing_required_key():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.build({"channel.width": 20e-6, "channel.height": 10e-6, "flow.reynolds": 10})
+    assert caught.value.lines == ["channel.length: missing, required (periodic length L along x [m])"]
+
+
+def test_all_bad_values_reported_together():
+    assert len(errors_of("channel.width=-1", "fluid.density=0", "foam.cells_across=1")) == 3
+
+
+def test_set_overrides_any_key_with_toml_values():
+    scene = scenes.load(DUCT, ["channel.width=30e-6", "sph.wall_treatment=none", "outputs.write=[]"])
+    assert scene["channel.width"] == 30e-6 and scene["sph.wall_treatment"] == "none"
+    assert scene["outputs.write"] == []
+    assert scene.foam_cells() == (60, 20)
+
+
+def test_set_needs_key_equals_value():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.load(DUCT, ["channel.width"])
+    assert "expected KEY=VALUE" in caught.value.lines[0]
+
+
+def test_reynolds_sets_the_body_force():
+    scene = scenes.load(DUCT, ["flow.reynolds=25"])
+    assert scene.reynolds == pytest.approx(25, rel=1e-10)
+
+
+def test_cli_bad_input_one_line_exit_2_and_no_engine(tmp_path, capsys):
+    out = tmp_path / "never"
+    code = main(["compare", str(DUCT), "--set", "channel.width=-1", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == ["error: channel.width = -1: allowed: > 0"]
+    assert not out.exists()                   # refused before any run folder or engine
+
+
+def test_cli_missing_scene_file(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nope.toml"), "--method", "foam"]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_cli_spacing_outside_wall_calibration(capsys, tmp_path):
+    code = main(["run", str(DUCT), "--method", "sph", "--set", "sph.spacing=0.4e-6", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: sph.spacing = 4e-07")
+    assert "calibrated range" in err[0]
+
+
+def test_schema_table_lists_every_key():
+    table = scenes.schema_table()
+    assert all(f"`{key}`" in table for key in scenes.SCHEMA)
