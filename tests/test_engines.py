@@ -58,7 +58,7 @@ def test_foam_aspect_ratio_three_by_set(duct, tmp_path):
     record, _ = run_method(duct("channel.width=30e-6", "outputs.write=['foam_vtk']"), "foam", tmp_path)
     assert record.counts["cells_y"] == 3 * record.counts["cells_z"]
     assert record.errors["l2"] <= 0.01
-    assert list((tmp_path / "case/VTK").glob("*.vtk")) and not (tmp_path / "velocity.vtr").exists()
+    assert list((tmp_path / "case/VTK").glob("*.vtm")) and not (tmp_path / "velocity.vtr").exists()
 
 
 # --- SPH -------------------------------------------------------------------------------------
