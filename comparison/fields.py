@@ -8,7 +8,10 @@ field extrapolates away from zero at the walls is reported separately (`wall_sli
   run's own cutoff h, all particles of all snapshots, the flow being x-invariant): exact for
   linear and quadratic fields, so values next to a wall are not pulled towards the interior as
   Shepard's are, nor is the peak of a profile flattened.
-- OpenFOAM cells are interpolated bilinearly between cell centres and the no-slip wall values.
+- OpenFOAM cells are interpolated by tensor cubic splines through the cell centres and the
+  no-slip wall values: their error is O(cell^4), so the comparison sees the solver's own
+  second-order error (bilinear interpolation, also O(cell^2), partly cancelled it and made the
+  error versus resolution non-monotone).
 """
 from __future__ import annotations
 
@@ -86,7 +89,7 @@ def _weighted_fit(d: np.ndarray, w: np.ndarray, values: np.ndarray) -> float:
 
 def resample_cells(centres: np.ndarray, values: np.ndarray, width: float, height: float,
                    grid: Grid) -> np.ndarray:
-    """Bilinear interpolation on a structured cross-section of cell centres, walls at zero."""
+    """Cubic-spline interpolation on a structured cross-section of cell centres, walls at zero."""
     ys, zs = np.unique(centres[:, 0].round(12)), np.unique(centres[:, 1].round(12))
     if ys.size * zs.size != len(values):
         raise ValueError("cell centres do not form a structured cross-section")
@@ -94,7 +97,7 @@ def resample_cells(centres: np.ndarray, values: np.ndarray, width: float, height
     iy = np.searchsorted(ys, centres[:, 0].round(12))
     iz = np.searchsorted(zs, centres[:, 1].round(12))
     table[iy + 1, iz + 1] = values
-    interp = RegularGridInterpolator((np.r_[0.0, ys, width], np.r_[0.0, zs, height]), table)
+    interp = RegularGridInterpolator((np.r_[0.0, ys, width], np.r_[0.0, zs, height]), table, method="cubic")
     gy, gz = grid.mesh()
     return interp(np.column_stack([gy.ravel(), gz.ravel()])).reshape(grid.shape)
 

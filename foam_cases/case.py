@@ -38,7 +38,7 @@ def step_plan(scene) -> tuple[float, int]:
     """deltaT and the step count after which the slowest mode has decayed below the tolerance."""
     dt = STEP_IN_DECAYS * scene.decay_time
     steps = math.ceil(math.log(scene["foam.residual"]) / -math.log(1 + STEP_IN_DECAYS)) + 2
-    return dt, min(steps, scene["foam.max_iterations"])
+    return dt, min(steps, scene["foam.max_steps"])
 
 
 def write_case(scene, case_dir: Path, np_ranks: int) -> tuple[int, int]:

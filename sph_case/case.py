@@ -184,7 +184,7 @@ def read_dump(path: Path) -> list[np.ndarray]:
     return frames
 
 
-def _progress(parsed: dict, scene, plan: dict, say) -> None:
+def _progress(parsed: dict, scene, say) -> None:
     if not parsed["checks"]:
         return
     t, u, prev = parsed["checks"][-1]
@@ -222,7 +222,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, plates: bool = False, say=print
                     parsed = parse_log(log.read_text(errors="replace"))
                     if len(parsed["checks"]) > seen:
                         seen = len(parsed["checks"])
-                        _progress(parsed, scene, plan, say)
+                        _progress(parsed, scene, say)
         except KeyboardInterrupt:
             proc.terminate()
             proc.wait()

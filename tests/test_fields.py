@@ -30,12 +30,12 @@ def test_particle_fit_of_a_poiseuille_like_field(grid):
     assert fields.errors(out, parabola(*grid.mesh()))["l2"] < 0.01
 
 
-def test_cell_interpolation_reproduces_a_bilinear_field_and_walls(grid):
+def test_cell_interpolation_is_exact_for_a_biquadratic_field_and_walls(grid):
     yc, zc = (np.arange(8) + 0.5) / 8 * 2.0, (np.arange(4) + 0.5) / 4 * 1.0
     centres = np.array([(y, z) for y in yc for z in zc])
     values = parabola(centres[:, 0], centres[:, 1])
     out = fields.resample_cells(centres, values, 2.0, 1.0, grid)
-    assert fields.errors(out, parabola(*grid.mesh()))["l2"] < 0.08    # bilinear on 8 x 4 cells
+    np.testing.assert_allclose(out, parabola(*grid.mesh()), atol=1e-5)   # bilinear: 1e-2
     on_walls = fields.Grid(np.array([0.0, 2.0]), np.array([0.5]))
     np.testing.assert_array_equal(fields.resample_cells(centres, values, 2.0, 1.0, on_walls), 0.0)
 

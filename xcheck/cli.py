@@ -12,12 +12,12 @@ Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from xcheck import record as records
 from xcheck import scene as scenes
@@ -44,8 +44,7 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
     """
     from comparison import fields
 
-    engine = {"sph": "sph_case.case", "foam": "foam_cases.case"}[method]
-    module = __import__(engine, fromlist=["run"])
+    module = importlib.import_module({"sph": "sph_case.case", "foam": "foam_cases.case"}[method])
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
         record, samples = module.run(scene, run_dir, np_ranks, say=say)

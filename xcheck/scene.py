@@ -93,8 +93,9 @@ SCHEMA: dict[str, Key] = {
                                 "particle, else 3 h, enough for x-invariant flow)", positive),
     "foam.cells_across": _key("int", 20, "cells across the smaller channel side",
                               (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
-    "foam.residual": _key("float", 1e-8, "stop when every initial residual is below this", positive),
-    "foam.max_iterations": _key("int", 3000, "SIMPLE iteration limit", positive),
+    "foam.residual": _key("float", 1e-8, "steady when the Ux initial residual of a step is below this "
+                          "(sets the number of implicit steps)", positive),
+    "foam.max_steps": _key("int", 50, "limit on the implicit time steps", positive),
     "compare.points_across": _key("int", 40, "common-grid points across the smaller side",
                                   (lambda v: v >= 5, ">= 5")),
     "compare.sph_tolerance": _key("float", 0.02, "pass mark: relative L2 error of SPH", fraction),
@@ -398,8 +399,12 @@ def schema_table() -> str:
     """Markdown table of every scene key (for the README)."""
     rows = ["| key | default | allowed | meaning |", "|---|---|---|---|"]
     for key, spec in SCHEMA.items():
-        default = {None: "required", OPTIONAL: "optional"}.get(spec.default, spec.default) \
-            if not isinstance(spec.default, list) else spec.default
+        if isinstance(spec.default, bool):
+            default = str(spec.default).lower()
+        elif spec.default is None or spec.default == OPTIONAL:
+            default = "required" if spec.default is None else "optional"
+        else:
+            default = spec.default
         allowed = spec.allowed or (", ".join(spec.choices) if spec.choices else "")
         rows.append(f"| `{key}` | {default} | {allowed} | {spec.doc} |")
     return "\n".join(rows)
