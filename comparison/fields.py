@@ -24,6 +24,10 @@ from scipy.spatial import cKDTree
 from comparison import analytic
 
 
+MIN_LAYERS = 4          # particle layers along each direction for a quadratic particle fit
+MAX_SUPPORT = 2.0       # widest particle-fit support, in kernel cutoffs
+
+
 @dataclass(frozen=True)
 class Grid:
     y: np.ndarray
@@ -56,22 +60,31 @@ def lucy(q: np.ndarray) -> np.ndarray:
     return (1 + 3 * q) * (1 - q) ** 3
 
 
-def resample_particles(points: np.ndarray, values: np.ndarray, h: float, grid: Grid) -> np.ndarray:
-    """Kernel-weighted quadratic least squares at each grid point from particles within radius h.
+def resample_particles(points: np.ndarray, values: np.ndarray, h: float, spacing: float,
+                       grid: Grid) -> np.ndarray:
+    """Kernel-weighted quadratic least squares at each grid point from nearby particles.
 
     A quadratic basis makes the fit exact for a parabolic profile; a linear one would bias the
     peak of a Poiseuille profile by the curvature times the kernel's second moment (2.5% here).
+    The support is the kernel cutoff h, widened (up to 2 h) where it holds fewer than four
+    particle layers along y or z: next to a wall a quadratic through three lattice planes
+    would amplify the particle noise instead of averaging it.
     """
     tree = cKDTree(points)
     gy, gz = grid.mesh()
     targets = np.column_stack([gy.ravel(), gz.ravel()])
     out = np.full(len(targets), np.nan)
-    for i, neighbours in enumerate(tree.query_ball_point(targets, h)):
-        if not neighbours:
-            continue
-        d = (points[neighbours] - targets[i]) / h
-        w = lucy(np.hypot(d[:, 0], d[:, 1]))
-        out[i] = _weighted_fit(d, w, values[neighbours])
+    for i, target in enumerate(targets):
+        radius = h
+        while True:
+            neighbours = tree.query_ball_point(target, radius)
+            layers = [1 + np.count_nonzero(np.diff(np.sort(points[neighbours, k])) > spacing / 2) for k in (0, 1)]
+            if min(layers) >= MIN_LAYERS or radius >= MAX_SUPPORT * h:
+                break
+            radius *= 1.25
+        if neighbours:
+            d = (points[neighbours] - target) / radius
+            out[i] = _weighted_fit(d, lucy(np.hypot(d[:, 0], d[:, 1])), values[neighbours])
     return out.reshape(grid.shape)
 
 

@@ -13,10 +13,12 @@ def test_series_truncation_is_below_two_parts_per_million():
 
 
 def test_mean_velocity_is_the_integral_of_the_field():
-    y = np.linspace(-W / 2, W / 2, 1601)
-    z = np.linspace(-H / 2, H / 2, 801)
+    from scipy.integrate import simpson
+
+    y = np.linspace(-W / 2, W / 2, 201)
+    z = np.linspace(-H / 2, H / 2, 101)
     u = analytic.duct_velocity(*np.meshgrid(y, z, indexing="ij"), W, H, 1.0, NU)
-    integral = np.trapezoid(np.trapezoid(u, z, axis=1), y) / (W * H)
+    integral = simpson(simpson(u, x=z, axis=1), x=y) / (W * H)
     assert integral == pytest.approx(analytic.duct_mean_velocity(W, H, 1.0, NU), rel=1e-5)
 
 

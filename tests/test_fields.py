@@ -20,13 +20,13 @@ def test_particle_fit_is_exact_for_a_quadratic_field_up_to_the_walls(grid):
     quadratic = 1 + points[:, 0] - 2 * points[:, 1] + 0.5 * points[:, 0] ** 2 - points[:, 1] ** 2
     gy, gz = grid.mesh()
     expected = 1 + gy - 2 * gz + 0.5 * gy**2 - gz**2
-    np.testing.assert_allclose(fields.resample_particles(points, quadratic, 0.3, grid), expected, atol=1e-9)
+    np.testing.assert_allclose(fields.resample_particles(points, quadratic, 0.3, 0.01, grid), expected, atol=1e-9)
 
 
 def test_particle_fit_of_a_poiseuille_like_field(grid):
     rng = np.random.default_rng(2)
     points = rng.uniform([0, 0], [2, 1], size=(40000, 2))
-    out = fields.resample_particles(points, parabola(points[:, 0], points[:, 1]), 0.2, grid)
+    out = fields.resample_particles(points, parabola(points[:, 0], points[:, 1]), 0.2, 0.01, grid)
     assert fields.errors(out, parabola(*grid.mesh()))["l2"] < 0.01
 
 

@@ -55,7 +55,7 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
         grid = fields.common_grid(scene)
         reference = fields.analytic_field(scene, grid)
         if method == "sph":
-            field = fields.resample_particles(samples["points"], samples["u"], scene.h, grid)
+            field = fields.resample_particles(samples["points"], samples["u"], scene.h, scene.spacing, grid)
         else:
             field = fields.resample_cells(samples["points"], samples["u"], scene["channel.width"],
                                           scene["channel.height"], grid)
