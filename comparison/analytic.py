@@ -1,4 +1,4 @@
-"""Analytic references: rectangular-duct Poiseuille series and plane Poiseuille.
+"""Analytic references: rectangular-duct Poiseuille series, plane Poiseuille, Jeffery orbits.
 
 Duct: body force g along x, half-widths A (y) and B (z), origin at the centre,
   u(y,z) = 16 g A^2/(nu pi^3) sum_{n odd} (-1)^((n-1)/2)/n^3
@@ -66,3 +66,23 @@ def slowest_decay_time(width, height, nu):
 def plane_poiseuille(z, gap, body_force, nu):
     """Plates at z = +-gap/2."""
     return body_force / (2 * nu) * ((gap / 2) ** 2 - np.asarray(z, float) ** 2)
+
+
+def jeffery_period(aspect_ratio, shear_rate):
+    """Jeffery (1922) period of a prolate spheroid in unbounded simple shear, Stokes limit."""
+    return 2 * np.pi / shear_rate * (aspect_ratio + 1 / aspect_ratio)
+
+
+def jeffery_rate(phi, aspect_ratio, shear_rate):
+    """dphi/dt of the major axis in the flow-gradient plane (phi from the flow direction).
+
+    Negative for u = shear_rate * z along x: the axis turns from +x towards -z.
+    """
+    lam2 = aspect_ratio**2
+    return -shear_rate / (lam2 + 1) * (lam2 * np.sin(phi) ** 2 + np.cos(phi) ** 2)
+
+
+def jeffery_aspect_ratio(period, shear_rate):
+    """The aspect ratio (> 1) whose unbounded Jeffery period is `period`: lambda + 1/lambda = T gamma / 2 pi."""
+    s = period * shear_rate / (2 * np.pi)
+    return (s + np.sqrt(max(s * s - 4, 0.0))) / 2

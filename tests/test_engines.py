@@ -130,3 +130,24 @@ def test_compare_sph_and_foam_against_series_and_each_other(tmp_path, capsys):
     # a run folder is never overwritten: the same --out is refused and the results stay
     assert main(["compare", str(DUCT), "--out", str(out)]) == 2
     assert summary(out) == result
+
+
+# --- a spheroid in shear -------------------------------------------------------------------------
+SMALL_JEFFERY = ["channel.height=16e-6", "channel.width=8e-6", "channel.length=12e-6",
+                 "particle.center=[6e-6, 4e-6, 8e-6]"]
+
+
+def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
+    from xcheck import scene as scenes
+
+    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", SMALL_JEFFERY)
+    record, _ = run_method(scene, "sph", tmp_path, 2)
+    d = record.diagnostics
+    assert record.status == "ok" and d["lost_atoms"] == 0
+    assert abs(record.errors["period"]) < 0.15                      # weak confinement, 2a/H = 0.375
+    assert np.pi <= d["turned_rad"] < 1.1 * np.pi                    # stopped soon after half an orbit
+    assert d["simulated_time_s"] < 0.6 * scene.jeffery_period
+    assert d["aspect_ratio_lattice"] == pytest.approx(2.0, rel=0.1)
+    assert (tmp_path / "rotation.png").stat().st_size > 0 and not list(tmp_path.glob("*.dump"))
+    rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
+    assert np.all(np.diff(rows[:, 1]) <= 1e-3)                       # the axis turns one way: phi falls

@@ -135,3 +135,34 @@ def test_cli_spacing_outside_wall_calibration(capsys, tmp_path):
 def test_schema_table_lists_every_key():
     table = scenes.schema_table()
     assert all(f"`{key}`" in table for key in scenes.SCHEMA)
+
+
+JEFFERY = DUCT.parent / "jeffery_l3.toml"
+
+
+def test_couette_scene_derives_jeffery_quantities():
+    scene = scenes.load(JEFFERY)
+    assert scene.reynolds == pytest.approx(0.3, rel=1e-4)               # Re_p = shear_rate a^2 / nu
+    assert scene.u_max == pytest.approx(14815.0 * 12e-6)                  # plate speed
+    assert scene.jeffery_period == pytest.approx(2 * 3.141592653589793 / 14815.0 * (3 + 1 / 3))
+
+
+def test_couette_needs_a_shear_rate_and_no_duct_drive():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.load(JEFFERY, ["flow.reynolds=10"])
+    assert caught.value.lines == ["flow.reynolds = 10.0: not used by flow.kind = 'couette' (give flow.shear_rate)"]
+    [line] = errors_of("flow.shear_rate=100")
+    assert line.startswith("flow.shear_rate = 100") and "only for flow.kind = 'couette'" in line
+
+
+def test_tumbling_particle_must_clear_the_plates():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.load(JEFFERY, ["particle.center=[10e-6, 6e-6, 5e-6]"])
+    [line] = caught.value.lines
+    assert "particles across the smallest gap (particle.center" in line
+
+
+def test_cli_refuses_foam_for_couette_before_any_engine(tmp_path, capsys):
+    assert main(["compare", str(JEFFERY), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "flow.kind = 'couette'" in err[0] and not (tmp_path / "x").exists()

@@ -32,6 +32,9 @@ def say(text: str) -> None:
 
 def check_engines(scene, methods) -> None:
     """Inputs that only a method can judge (the SPH wall calibration range), before any engine starts."""
+    if scene.couette and "foam" in methods:
+        raise scenes.InputError("flow.kind = 'couette': the OpenFOAM particle paths (overset, quasi-static) "
+                                "are not built yet; run it with --method sph")
     if "sph" in methods:
         from sph_case import case
         case.layout(scene)
@@ -46,6 +49,8 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
 
     module = importlib.import_module({"sph": "sph_case.case", "foam": "foam_cases.case"}[method])
     run_dir.mkdir(parents=True, exist_ok=True)
+    if scene.couette:
+        return _run_rotation(scene, module, run_dir, np_ranks)
     try:
         record, samples = module.run(scene, run_dir, np_ranks, say=say)
     except FileNotFoundError as error:          # an engine binary missing: say which
@@ -78,6 +83,26 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
     records.write_summary(run_dir, {"command": "run", "method": method, "status": record.status,
                                     "scene": scene.summary(), "record": record.to_dict()})
     return record, field
+
+
+def _run_rotation(scene, module, run_dir: Path, np_ranks: int):
+    """A particle turning in shear: its period and omega(phi) against Jeffery's orbit."""
+    from comparison import rotation
+
+    record, turning = module.run_couette(scene, run_dir, np_ranks, say=say)
+    if turning is not None:
+        record.errors, found = rotation.judge(scene, turning, run_dir)
+        record.diagnostics.update(found)
+        record.files.update(rotation_csv="rotation.csv", rotation_plot="rotation.png")
+        period = found["period_s"]
+        say(f"sph: {record.status}, period {period * 1e6:.1f} us against Jeffery {found['jeffery_period_s'] * 1e6:.1f} us "
+            f"({record.errors['period']:+.2%}), wall time {record.wall_time_s:.1f} s" if period else
+            f"sph: {record.status}, the axis turned {found['turned_rad']:.2f} rad: no period measured")
+    else:
+        say(f"sph: {record.status}: {record.message}")
+    records.write_summary(run_dir, {"command": "run", "method": record.method, "status": record.status,
+                                    "scene": scene.summary(), "record": record.to_dict()})
+    return record, None
 
 
 def _scene(args):

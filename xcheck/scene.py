@@ -19,6 +19,8 @@ from comparison import analytic
 LAMINAR_RE_MAX = 2000.0     # duct flow stays laminar below about this Re_Dh
 MIN_ACROSS = 3              # particles or cells across the smallest gap
 VISCOUS_ACOUSTIC = 2.5      # SPH dt <= this x nu/c0^2 (measured, h/dx = 3; see Scene.dt_limit)
+DUCT_SOUND_SPEED_FACTOR = 10.0      # c0 / largest velocity (Mach 0.1)
+COUETTE_SOUND_SPEED_FACTOR = 20.0   # measured: at 10 a jeffery_l3 run drifted past 10% density spread
 
 
 class InputError(ValueError):
@@ -61,9 +63,12 @@ SCHEMA: dict[str, Key] = {
     "channel.length": _key("float", None, "periodic length L along x [m]", positive),
     "fluid.density": _key("float", 1000.0, "rho [kg/m^3]", positive),
     "fluid.viscosity": _key("float", 1e-3, "dynamic viscosity mu [Pa s]", positive),
-    "flow.reynolds": _key("float", OPTIONAL, "target Re = U_mean D_h / nu (give this or flow.body_force)",
+    "flow.kind": _key("str", "duct", "duct: body-force-driven duct (walls at y and z); couette: plates at "
+                      "z = 0 and H moving at -+U, periodic in x and y", choices=("duct", "couette")),
+    "flow.shear_rate": _key("float", OPTIONAL, "couette: shear rate 2U/H [1/s]", positive),
+    "flow.reynolds": _key("float", OPTIONAL, "duct: target Re = U_mean D_h / nu (give this or flow.body_force)",
                           (lambda v: 0 < v <= LAMINAR_RE_MAX, f"in (0, {LAMINAR_RE_MAX:g}] (laminar duct flow)")),
-    "flow.body_force": _key("float", OPTIONAL, "driving acceleration g along x [m/s^2]", positive),
+    "flow.body_force": _key("float", OPTIONAL, "duct: driving acceleration g along x [m/s^2]", positive),
     "particle.semi_axes": _key("vector", OPTIONAL, "prolate semi-axes [a, b, b] [m], a >= b",
                                (lambda v: len(v) == 3 and min(v) > 0, "three values > 0")),
     "particle.center": _key("vector", OPTIONAL, "centre [x, y, z] from the channel corner [m]",
@@ -73,14 +78,17 @@ SCHEMA: dict[str, Key] = {
     "particle.density": _key("float", AUTO, "particle density [kg/m^3] (auto: neutrally buoyant)", positive),
     "run.end_time": _key("float", AUTO, "longest simulated time [s] (auto: 40 slowest viscous decay times)",
                          positive),
+    "run.half_orbits": _key("int", 1, "couette: stop after the particle has turned this many half "
+                            "Jeffery orbits (one gives the period, by symmetry)", (lambda v: v >= 1, ">= 1")),
     "run.steady_tolerance": _key("float", 1e-3,
                                  "steady when the mean velocity changes by less than this fraction "
                                  "over one slowest viscous decay time",
                                  (lambda v: 0 < v <= 0.1, "in (0, 0.1]")),
     "sph.smoothing_length": _key("float", 2e-6, "Lucy kernel cutoff h [m]", positive),
     "sph.spacing": _key("float", AUTO, "lattice spacing dx [m] (auto: h/3)", positive),
-    "sph.sound_speed_factor": _key("float", 10.0, "c0 = factor x analytic centreline velocity",
-                                   (lambda v: v >= 1, ">= 1")),
+    "sph.sound_speed_factor": _key("float", AUTO, "c0 = factor x the scene's largest velocity (auto: 10 "
+                                   "for a duct; 20 for couette, where at 10 the density drifts past 10% "
+                                   "within half an orbit)", (lambda v: v >= 1, ">= 1")),
     "sph.dt_factor": _key("float", 1.0, "time step as a fraction of the stability limit "
                           "(up to 10 with sph.stress_test)", (lambda v: 0 < v <= 10, "in (0, 1], or (0, 10] "
                                                               "with sph.stress_test = true")),
@@ -185,7 +193,13 @@ class Scene:
         return self["fluid.viscosity"] / self["fluid.density"]
 
     @property
+    def couette(self) -> bool:
+        return self["flow.kind"] == "couette"
+
+    @property
     def body_force(self) -> float:
+        if self.couette:
+            return 0.0
         if "flow.body_force" in self.values:
             return self["flow.body_force"]
         return analytic.body_force_for_reynolds(self["flow.reynolds"], self["channel.width"],
@@ -193,25 +207,49 @@ class Scene:
 
     @property
     def u_mean(self) -> float:
+        if self.couette:
+            return 0.0
         return analytic.duct_mean_velocity(self["channel.width"], self["channel.height"],
                                            self.body_force, self.nu)
 
     @property
     def u_max(self) -> float:
+        """Largest velocity in the scene: duct centreline, or the Couette plate speed."""
+        if self.couette:
+            return self["flow.shear_rate"] * self["channel.height"] / 2
         return float(analytic.duct_velocity(0.0, 0.0, self["channel.width"], self["channel.height"],
                                             self.body_force, self.nu))
 
     @property
     def reynolds(self) -> float:
+        """Duct Re = U_mean D_h / nu; for Couette the particle Re_p = shear rate a^2 / nu."""
+        if self.couette:
+            return self["flow.shear_rate"] * self["particle.semi_axes"][0] ** 2 / self.nu
         return analytic.reynolds(self.u_mean, self["channel.width"], self["channel.height"], self.nu)
 
     @property
     def decay_time(self) -> float:
+        if self.couette:
+            return self["channel.height"] ** 2 / (math.pi**2 * self.nu)
         return analytic.slowest_decay_time(self["channel.width"], self["channel.height"], self.nu)
 
     @property
+    def aspect_ratio(self) -> float:
+        a, b, _ = self["particle.semi_axes"]
+        return a / b
+
+    @property
+    def jeffery_period(self) -> float:
+        return analytic.jeffery_period(self.aspect_ratio, self["flow.shear_rate"])
+
+    @property
     def end_time(self) -> float:
-        return self["run.end_time"] if self["run.end_time"] != AUTO else 40 * self.decay_time
+        """run.end_time, or 40 decay times (duct), or twice the Jeffery time of the half orbits asked."""
+        if self["run.end_time"] != AUTO:
+            return self["run.end_time"]
+        if self.couette:
+            return self["run.half_orbits"] * self.jeffery_period
+        return 40 * self.decay_time
 
     @property
     def h(self) -> float:
@@ -223,7 +261,10 @@ class Scene:
 
     @property
     def sound_speed(self) -> float:
-        return self["sph.sound_speed_factor"] * self.u_max
+        factor = self["sph.sound_speed_factor"]
+        if factor == AUTO:
+            factor = COUETTE_SOUND_SPEED_FACTOR if self.couette else DUCT_SOUND_SPEED_FACTOR
+        return factor * self.u_max
 
     @property
     def dt_limit(self) -> float:
@@ -236,8 +277,10 @@ class Scene:
         """
         hs = self.h / 2
         c0 = self.sound_speed
-        return min(0.25 * hs / c0, VISCOUS_ACOUSTIC * self.nu / c0**2, 0.125 * hs**2 / self.nu,
-                   0.25 * math.sqrt(hs / self.body_force))
+        limits = [0.25 * hs / c0, VISCOUS_ACOUSTIC * self.nu / c0**2, 0.125 * hs**2 / self.nu]
+        if self.body_force > 0:
+            limits.append(0.25 * math.sqrt(hs / self.body_force))
+        return min(limits)
 
     @property
     def dt(self) -> float:
@@ -255,16 +298,28 @@ class Scene:
 
     @property
     def smallest_gap(self) -> tuple[float, str]:
-        """Narrowest fluid gap and what bounds it (channel side or particle-wall gap)."""
-        gap, where = min((self["channel.width"], "channel.width"), (self["channel.height"], "channel.height"))
+        """Narrowest fluid gap and what bounds it (channel side, particle-wall gap, particle images).
+
+        A Couette particle tumbles in the x-z plane, so its gap to the plates is taken at the
+        semi-major axis; in x and y its gap is to its own periodic images.
+        """
+        if self.couette:
+            gap, where = self["channel.height"], "channel.height"
+        else:
+            gap, where = min((self["channel.width"], "channel.width"), (self["channel.height"], "channel.height"))
         if self.has_particle:
             extents = particle_extents(self["particle.semi_axes"], self["particle.axis"])
             centre = self["particle.center"]
-            sides = (self["channel.width"], self["channel.height"])
-            for axis, size in ((1, sides[0]), (2, sides[1])):
-                for g in (centre[axis] - extents[axis], size - centre[axis] - extents[axis]):
-                    if g < gap:
-                        gap, where = g, "particle.center"
+            sizes = (self["channel.length"], self["channel.width"], self["channel.height"])
+            if self.couette:
+                reach = self["particle.semi_axes"][0]
+                gaps = [centre[2] - reach, sizes[2] - centre[2] - reach,
+                        sizes[0] - 2 * extents[0], sizes[1] - 2 * extents[1]]
+            else:
+                gaps = [g for axis in (1, 2) for g in (centre[axis] - extents[axis],
+                                                       sizes[axis] - centre[axis] - extents[axis])]
+            if min(gaps) < gap:
+                gap, where = min(gaps), "particle.center"
         return gap, where
 
     def foam_cells(self) -> tuple[int, int]:
@@ -294,12 +349,25 @@ def particle_extents(semi_axes, axis) -> list[float]:
 def _check_relations(scene: Scene, given: set[str]) -> list[str]:
     errors = []
     v = scene.values
-    if ("flow.reynolds" in v) == ("flow.body_force" in v):
-        errors.append("flow: give exactly one of flow.reynolds or flow.body_force")
-        return errors
-    if "flow.body_force" in v and scene.reynolds > LAMINAR_RE_MAX:
-        errors.append(f"flow.body_force = {v['flow.body_force']!r}: gives Re = {scene.reynolds:.4g}, "
-                      f"allowed: Re <= {LAMINAR_RE_MAX:g} (laminar duct flow)")
+    if v["flow.kind"] == "couette":
+        for key in ("flow.reynolds", "flow.body_force"):
+            if key in v:
+                errors.append(f"{key} = {v[key]!r}: not used by flow.kind = 'couette' (give flow.shear_rate)")
+        if "flow.shear_rate" not in v:
+            errors.append("flow.shear_rate: missing, required by flow.kind = 'couette'")
+        if "particle.semi_axes" not in v:
+            errors.append("particle.semi_axes: missing, a couette scene measures a particle's rotation")
+        if errors:
+            return errors
+    else:
+        if "flow.shear_rate" in v:
+            errors.append(f"flow.shear_rate = {v['flow.shear_rate']!r}: only for flow.kind = 'couette'")
+        if ("flow.reynolds" in v) == ("flow.body_force" in v):
+            errors.append("flow: give exactly one of flow.reynolds or flow.body_force")
+            return errors
+        if "flow.body_force" in v and scene.reynolds > LAMINAR_RE_MAX:
+            errors.append(f"flow.body_force = {v['flow.body_force']!r}: gives Re = {scene.reynolds:.4g}, "
+                          f"allowed: Re <= {LAMINAR_RE_MAX:g} (laminar duct flow)")
     particle_keys = [k for k in given if k.startswith("particle.")]
     if particle_keys and not {"particle.semi_axes", "particle.center"} <= set(v):
         errors.append("particle: a particle needs both particle.semi_axes and particle.center")

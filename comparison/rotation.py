@@ -1,0 +1,123 @@
+"""Rotation of a spheroid: orientation from a body quaternion, period detection, omega(phi),
+and the judgement of a measured rotation against Jeffery's orbit.
+
+phi is the angle of the major axis from the flow direction x in the flow-gradient plane x-z
+(atan2(e_z, e_x)); the axis has no head, so phi is unwrapped modulo pi. In u = shear_rate z
+the axis turns from +x towards -z: phi decreases, and a half orbit is a turn of pi.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from comparison import analytic
+
+
+def quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Body-to-space rotation matrices (N, 3, 3) from quaternions (N, 4) as (w, i, j, k)."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def major_axis(q: np.ndarray, inertia) -> np.ndarray:
+    """Unit major axis in space (N, 3): the principal body axis of smallest moment of inertia.
+    (The roll of the quaternion about that axis is arbitrary for a spheroid and drops out.)"""
+    return quaternion_matrices(q)[:, :, int(np.argmin(inertia))]
+
+
+def flow_gradient_angle(axes: np.ndarray) -> np.ndarray:
+    """Unwrapped phi(t) of headless axes (N, 3), starting in (-pi/2, pi/2]."""
+    phi = np.arctan2(axes[:, 2], axes[:, 0])
+    phi = np.unwrap(2 * phi) / 2
+    return phi - np.pi * np.round(phi[0] / np.pi)
+
+
+def turn_time(t: np.ndarray, phi: np.ndarray, turn: float) -> float | None:
+    """First time at which phi has decreased by `turn` from phi[0] (linear interpolation), or None."""
+    target = phi[0] - turn
+    below = np.nonzero(phi <= target)[0]
+    if not len(below) or below[0] == 0:
+        return None
+    i = below[0]
+    return float(t[i - 1] + (target - phi[i - 1]) * (t[i] - t[i - 1]) / (phi[i] - phi[i - 1]))
+
+
+def period(t: np.ndarray, phi: np.ndarray, half_orbits: int) -> float | None:
+    """Period from the time the axis takes to turn `half_orbits` x pi (by symmetry of the orbit)."""
+    done = turn_time(t, phi, half_orbits * np.pi)
+    return None if done is None else 2 * (done - t[0]) / half_orbits
+
+
+def rate_curve(phi: np.ndarray, rate: np.ndarray, bins: int = 36) -> tuple[np.ndarray, np.ndarray]:
+    """Mean |dphi/dt| in bins of phi folded into [0, pi)."""
+    folded = np.mod(phi, np.pi)
+    edges = np.linspace(0, np.pi, bins + 1)
+    index = np.clip(np.digitize(folded, edges) - 1, 0, bins - 1)
+    centres = (edges[:-1] + edges[1:]) / 2
+    means = np.array([np.abs(rate[index == k]).mean() if np.any(index == k) else np.nan for k in range(bins)])
+    return centres, means
+
+
+def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict]:
+    """Errors and diagnostics of a measured rotation against Jeffery; writes rotation.csv and .png."""
+    t, phi, rate = rotation["t"], rotation["phi"], rotation["rate"]
+    gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
+    jeffery = scene.jeffery_period
+    measured = period(t, phi, scene["run.half_orbits"])
+    centres, curve = rate_curve(phi, rate)
+    reference = np.abs(analytic.jeffery_rate(centres, lam, gamma))
+    good = np.isfinite(curve)
+    diagnostics = {"period_s": measured, "jeffery_period_s": jeffery,
+                   "aspect_ratio_nominal": lam,
+                   "aspect_ratio_from_period": analytic.jeffery_aspect_ratio(measured, gamma) if measured else None,
+                   "particle_reynolds": scene.reynolds,
+                   "confinement": 2 * scene["particle.semi_axes"][0] / scene["channel.height"],
+                   "turned_rad": float(phi[0] - phi[-1])}
+    errors = {"period": measured / jeffery - 1 if measured else float("nan"),
+              "rate_l2": float(np.sqrt(np.mean((curve[good] - reference[good]) ** 2) / np.mean(reference[good] ** 2)))}
+    with open(run_dir / "rotation.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["time_s", "phi_rad", "dphi_dt_1_s"])
+        writer.writerows(zip(t, phi, rate))
+    _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured)
+    return errors, diagnostics
+
+
+def _plot(path: Path, scene, t, phi, centres, curve, measured) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    # Jeffery's phi(t) from phi = 0: tan(phi) = -tan(gamma t / (lambda + 1/lambda)) / lambda
+    tj = np.linspace(0, t[-1] - t[0], 400)
+    phase = gamma * tj / (lam + 1 / lam)
+    axes[0].plot(tj * 1e6, -np.unwrap(2 * np.arctan2(np.sin(phase), lam * np.cos(phase))) / 2, "k-",
+                 label="Jeffery")
+    axes[0].plot((t - t[0]) * 1e6, phi - phi[0], "o", ms=2.5, mfc="none", label="SPH (LAMMPS)")
+    axes[0].set_xlabel("t [us]")
+    axes[0].set_ylabel("phi - phi0 [rad]")
+    title = f"period {measured * 1e6:.1f} us" if measured else "period not reached"
+    axes[0].set_title(f"{title}; Jeffery {scene.jeffery_period * 1e6:.1f} us", fontsize=10)
+    fine = np.linspace(0, np.pi, 200)
+    axes[1].plot(np.degrees(fine), np.abs(analytic.jeffery_rate(fine, lam, gamma)) / gamma, "k-", label="Jeffery")
+    axes[1].plot(np.degrees(centres), curve / gamma, "o", ms=3.5, mfc="none", label="SPH (LAMMPS)")
+    axes[1].set_xlabel("phi mod 180 [deg]")
+    axes[1].set_ylabel("|dphi/dt| / shear rate")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"{scene.name}: lambda = {lam:g}, Re_p = {scene.reynolds:.3g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,58 @@
+"""Orientation from body quaternions and period detection, on signals with a known answer."""
+import numpy as np
+import pytest
+
+from comparison import analytic, rotation
+
+
+def quaternion(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis]
+
+
+def multiply(p, q):
+    w1, v1, w2, v2 = p[0], p[1:], q[0], q[1:]
+    return np.r_[w1 * w2 - v1 @ v2, w1 * v2 + w2 * v1 + np.cross(v1, v2)]
+
+
+def jeffery_signal(lam, gamma, periods, n=4000):
+    t = np.linspace(0, periods * analytic.jeffery_period(lam, gamma), n)
+    phase = gamma * t / (lam + 1 / lam)
+    return t, -np.unwrap(2 * np.arctan2(np.sin(phase), lam * np.cos(phase))) / 2
+
+
+@pytest.mark.parametrize("major, inertia", [(0, [1, 5, 5]), (2, [5, 5, 1])])
+def test_major_axis_angle_ignores_the_roll_about_the_axis(major, inertia):
+    body_major = np.eye(3)[major]
+    # a body frame whose major axis starts along x, then rolled about it by an arbitrary angle
+    to_x = quaternion(np.cross(body_major, [1, 0, 0]), np.pi / 2) if major else np.r_[1.0, 0, 0, 0]
+    angles = np.linspace(0, 3 * np.pi, 50)
+    quats = np.array([multiply(quaternion([0, 1, 0], a), multiply(quaternion([1, 0, 0], 1.3 * a), to_x))
+                      for a in angles])
+    phi = rotation.flow_gradient_angle(rotation.major_axis(quats, inertia))
+    np.testing.assert_allclose(phi, -angles, atol=1e-9)      # turning about +y lowers phi
+
+
+def test_period_from_half_an_orbit_of_a_jeffery_signal():
+    lam, gamma = 3.0, 250.0
+    t, phi = jeffery_signal(lam, gamma, 0.6)
+    assert rotation.period(t, phi, 1) == pytest.approx(analytic.jeffery_period(lam, gamma), rel=1e-4)
+    assert analytic.jeffery_period(3, 250) == pytest.approx(0.0838, abs=1e-4)   # physics.md reference
+    assert analytic.jeffery_period(5, 250) == pytest.approx(0.1307, abs=1e-4)
+
+
+def test_period_not_reached_is_none():
+    t, phi = jeffery_signal(2.0, 100.0, 0.3)
+    assert rotation.period(t, phi, 1) is None
+
+
+def test_rate_curve_recovers_jeffery_rate():
+    lam, gamma = 2.0, 100.0
+    t, phi = jeffery_signal(lam, gamma, 1.0, n=20000)
+    rate = analytic.jeffery_rate(phi, lam, gamma)
+    centres, curve = rotation.rate_curve(phi, rate)
+    np.testing.assert_allclose(curve, np.abs(analytic.jeffery_rate(centres, lam, gamma)), rtol=0.02)
+
+
+def test_aspect_ratio_from_period_inverts_jeffery():
+    assert analytic.jeffery_aspect_ratio(analytic.jeffery_period(2.5, 40.0), 40.0) == pytest.approx(2.5)
