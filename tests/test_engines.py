@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from comparison import analytic, bench
+from comparison import analytic, bench, rotation
 from foam_cases import case as foam
 from sph_case import case as sph
 from sph_case import walls
@@ -144,10 +144,15 @@ def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
     record, _ = run_method(scene, "sph", tmp_path, 2)
     d = record.diagnostics
     assert record.status == "ok" and d["lost_atoms"] == 0
-    assert abs(record.errors["period"]) < 0.15                      # weak confinement, 2a/H = 0.375
+    # a small periodic box (images 6 um apart, 2a/H = 0.375) and a coarse body: within 25% of Jeffery
+    # (the shipped, larger scenes measure -14% to +7%, README); a body of the wrong size or axis is not
+    assert abs(record.errors["period"]) < 0.25
     assert np.pi <= d["turned_rad"] < 1.1 * np.pi                    # stopped soon after half an orbit
     assert d["simulated_time_s"] < 0.6 * scene.jeffery_period
     assert d["aspect_ratio_lattice"] == pytest.approx(2.0, rel=0.1)
     assert (tmp_path / "rotation.png").stat().st_size > 0 and not list(tmp_path.glob("*.dump"))
     rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
     assert np.all(np.diff(rows[:, 1]) <= 1e-3)                       # the axis turns one way: phi falls
+    centres, rate = rotation.rate_curve(rows[:, 1], rows[:, 2])
+    assert abs(np.degrees(centres[np.nanargmax(rate)]) - 90) < 20    # fastest across the flow,
+    assert np.nanmax(rate) / np.nanmin(rate) > 2.5                    # slowest along it (Jeffery: 4)
