@@ -7,6 +7,8 @@
     xcheck schema
 
 Every command validates the scene before any engine starts and writes DIR/summary.json.
+A duct scene gives velocity fields against the duct series; a Couette scene (flow.kind =
+"couette", SPH only so far) gives a spheroid's rotation period against Jeffery's orbit.
 Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
