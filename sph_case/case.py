@@ -24,6 +24,7 @@ import numpy as np
 from sph_case import walls
 from xcheck import units
 from xcheck.record import RunRecord
+from xcheck.scene import AUTO, InputError
 
 CHANNEL_DECK = Path(__file__).with_name("channel.lmp")
 COUETTE_DECK = Path(__file__).with_name("couette.lmp")
@@ -109,12 +110,27 @@ def layout(scene, plates: bool = False) -> Layout:
                   walled_direction(scene["channel.height"] * um, dx, h, offset), offset)
 
 
+def check(scene) -> None:
+    """What only the SPH path can judge, before it starts: the wall calibration's range, and the
+    particle's density (every SPH particle here carries the fluid's mass)."""
+    layout(scene)
+    density = scene.get("particle.density", AUTO)
+    if scene.has_particle and density != AUTO and density != scene["fluid.density"]:
+        raise InputError(f"particle.density = {density!r}: the SPH path models neutrally buoyant "
+                         f"particles only, allowed: auto or {scene['fluid.density']!r} (fluid.density)")
+
+
+def particle_mass(scene, lay: Layout) -> float:
+    """Mass of one SPH particle (fluid, wall or body: all neutrally buoyant) [pg]."""
+    return scene["fluid.density"] * units.DENSITY * lay.x.spacing * lay.y.spacing * lay.z.spacing
+
+
 def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
     rho0 = scene["fluid.density"] * units.DENSITY
     values = dict(lay.deck_variables())
     values.update(extra)
     values.update({
-        "particle_mass": f"{rho0 * lay.x.spacing * lay.y.spacing * lay.z.spacing:.10g}",
+        "particle_mass": f"{particle_mass(scene, lay):.10g}",
         "rho0": f"{rho0:.10g}",
         "c0": f"{scene.sound_speed * units.VELOCITY:.10g}",
         "mu": f"{scene['fluid.viscosity'] * units.VISCOSITY:.10g}",
@@ -347,7 +363,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
         record.message = "end_time reached before the half orbits"
     col, phi = orientation(parsed)
     n_body, *inertia = parsed["body"]
-    mass = n_body * float(deck_header_value(deck, "particle_mass"))
+    mass = n_body * particle_mass(scene, lay)
     b_lat = math.sqrt(2.5 * min(inertia) / mass)
     a_lat = math.sqrt(5 * np.mean(sorted(inertia)[1:]) / mass - b_lat**2)
     record.counts["body_atoms"] = int(n_body)
@@ -358,12 +374,6 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
     com = np.column_stack([col[f"f_body[1][{k}]"] for k in (1, 2, 3)]) + image * box
     return record, {"t": col["Time"] / units.TIME, "phi": phi, "rate": -col["f_body[1][15]"] * units.TIME,
                     "centre": (com - [lay.x.shift, lay.y.shift, lay.z.shift]) / um}
-
-
-def deck_header_value(deck: Path, name: str) -> str:
-    """A value from the variable header of a written deck."""
-    m = re.search(rf"^variable\s+{name}\s+index\s+(\S+)", deck.read_text(), re.M)
-    return m[1]
 
 
 def _write_particles_vtk(path: Path, frame: np.ndarray) -> str:

@@ -166,3 +166,10 @@ def test_cli_refuses_foam_for_couette_before_any_engine(tmp_path, capsys):
     assert main(["compare", str(JEFFERY), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "flow.kind = 'couette'" in err[0] and not (tmp_path / "x").exists()
+
+
+def test_sph_refuses_a_particle_that_is_not_neutrally_buoyant(tmp_path, capsys):
+    code = main(["run", str(JEFFERY), "--method", "sph", "--set", "particle.density=2000",
+                 "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: particle.density = 2000.0")

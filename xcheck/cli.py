@@ -39,71 +39,73 @@ def check_engines(scene, methods) -> None:
                                 "are not built yet; run it with --method sph")
     if "sph" in methods:
         from sph_case import case
-        case.layout(scene)
+        case.check(scene)
 
 
 def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
-    """One engine run, resampled onto the common grid and judged against the analytic field.
+    """One engine run, judged against its analytic reference; writes run_dir/summary.json.
 
-    Returns (record, field on the common grid or None). Writes run_dir/summary.json.
+    Returns (record, the field on the common grid, or None: for a Couette scene, or a failed run).
     """
-    from comparison import fields
-
     module = importlib.import_module({"sph": "sph_case.case", "foam": "foam_cases.case"}[method])
     run_dir.mkdir(parents=True, exist_ok=True)
-    if scene.couette:
-        return _run_rotation(scene, module, run_dir, np_ranks)
+    judge = _run_rotation if scene.couette else _run_field
     try:
-        record, samples = module.run(scene, run_dir, np_ranks, say=say)
+        record, field = judge(scene, method, module, run_dir, np_ranks)
     except FileNotFoundError as error:          # an engine binary missing: say which
-        record, samples = records.RunRecord(method=method, status="failed", message=str(error)), None
-    field = None
-    if samples is not None:
-        grid = fields.common_grid(scene)
-        reference = fields.analytic_field(scene, grid)
-        if method == "sph":
-            field = fields.resample_particles(samples["points"], samples["u"], scene.h, scene.spacing, grid)
-        else:
-            field = fields.resample_cells(samples["points"], samples["u"], scene["channel.width"],
-                                          scene["channel.height"], grid)
-        record.errors = fields.errors(field, reference)
-        mean_ratio = fields.section_mean(field) / fields.section_mean(reference)
-        record.diagnostics.update({"u_mean_m_s": mean_ratio * scene.u_mean,
-                                   "reynolds_reached": mean_ratio * scene.reynolds})
-        if method == "sph":
-            record.diagnostics["wall_slip"] = fields.wall_slip(
-                samples["points"], samples["u"], scene.h, scene["channel.width"], scene["channel.height"],
-                scene.u_max)
-        if "velocity_vtk" in scene["outputs.write"]:
-            fields.write_vtk(run_dir / "velocity.vtr", grid, {"u": field, "u_analytic": reference,
-                                                              "error": field - reference})
-            record.files["velocity_vtk"] = "velocity.vtr"
-        say(f"{method}: {record.status}, L2 error vs analytic {record.errors['l2']:.3%}, "
-            f"max {record.errors['max']:.3%}, wall time {record.wall_time_s:.1f} s")
-    else:
+        record, field = records.RunRecord(method=method, status="failed", message=str(error)), None
+    if record.status != "ok":
         say(f"{method}: {record.status}: {record.message}")
     records.write_summary(run_dir, {"command": "run", "method": method, "status": record.status,
                                     "scene": scene.summary(), "record": record.to_dict()})
     return record, field
 
 
-def _run_rotation(scene, module, run_dir: Path, np_ranks: int):
+def _run_field(scene, method: str, module, run_dir: Path, np_ranks: int):
+    """Steady duct flow: the field on the common grid against the duct series."""
+    from comparison import fields
+
+    record, samples = module.run(scene, run_dir, np_ranks, say=say)
+    if samples is None:
+        return record, None
+    grid = fields.common_grid(scene)
+    reference = fields.analytic_field(scene, grid)
+    if method == "sph":
+        field = fields.resample_particles(samples["points"], samples["u"], scene.h, scene.spacing, grid)
+        record.diagnostics["wall_slip"] = fields.wall_slip(
+            samples["points"], samples["u"], scene.h, scene["channel.width"], scene["channel.height"], scene.u_max)
+    else:
+        field = fields.resample_cells(samples["points"], samples["u"], scene["channel.width"],
+                                      scene["channel.height"], grid)
+    record.errors = fields.errors(field, reference)
+    mean_ratio = fields.section_mean(field) / fields.section_mean(reference)
+    record.diagnostics.update({"u_mean_m_s": mean_ratio * scene.u_mean,
+                               "reynolds_reached": mean_ratio * scene.reynolds})
+    if "velocity_vtk" in scene["outputs.write"]:
+        fields.write_vtk(run_dir / "velocity.vtr", grid, {"u": field, "u_analytic": reference,
+                                                          "error": field - reference})
+        record.files["velocity_vtk"] = "velocity.vtr"
+    say(f"{method}: {record.status}, L2 error vs analytic {record.errors['l2']:.3%}, "
+        f"max {record.errors['max']:.3%}, wall time {record.wall_time_s:.1f} s")
+    return record, field
+
+
+def _run_rotation(scene, method: str, module, run_dir: Path, np_ranks: int):
     """A particle turning in shear: its period and omega(phi) against Jeffery's orbit."""
     from comparison import rotation
 
     record, turning = module.run_couette(scene, run_dir, np_ranks, say=say)
-    if turning is not None:
-        record.errors, found = rotation.judge(scene, turning, run_dir)
-        record.diagnostics.update(found)
-        record.files.update(rotation_csv="rotation.csv", rotation_plot="rotation.png")
-        period = found["period_s"]
-        say(f"sph: {record.status}, period {period * 1e6:.1f} us against Jeffery {found['jeffery_period_s'] * 1e6:.1f} us "
-            f"({record.errors['period']:+.2%}), wall time {record.wall_time_s:.1f} s" if period else
-            f"sph: {record.status}, the axis turned {found['turned_rad']:.2f} rad: no period measured")
+    if turning is None:
+        return record, None
+    record.errors, found = rotation.judge(scene, turning, run_dir)
+    record.diagnostics.update(found)
+    record.files.update(rotation_csv="rotation.csv", rotation_plot="rotation.png")
+    if found["period_s"]:
+        say(f"{method}: {record.status}, period {found['period_s'] * 1e6:.1f} us against Jeffery "
+            f"{found['jeffery_period_s'] * 1e6:.1f} us ({record.errors['period']:+.2%}), "
+            f"wall time {record.wall_time_s:.1f} s")
     else:
-        say(f"sph: {record.status}: {record.message}")
-    records.write_summary(run_dir, {"command": "run", "method": record.method, "status": record.status,
-                                    "scene": scene.summary(), "record": record.to_dict()})
+        say(f"{method}: {record.status}, the axis turned {found['turned_rad']:.2f} rad: no period measured")
     return record, None
 
 
