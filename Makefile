@@ -4,6 +4,7 @@
 #   make compare SCENE=... [SET="key=value ..."] [NP=2]
 #   make run SCENE=... METHOD=sph|foam [SET=...] [NP=2]
 #   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
+#   make stability SCENE=... [SET=...] SPH stability sweep over time step and sound speed
 #   make calibrate                 re-measure the SPH wall offset (sph_case/wall_offset.json)
 
 PYTHON ?= python3
@@ -17,7 +18,7 @@ SETS   := $(foreach s,$(SET),--set $(s))
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup openfoam demo test compare run bench calibrate clean
+.PHONY: setup openfoam demo test compare run bench stability calibrate clean
 
 setup: $(STAMP) openfoam
 
@@ -47,6 +48,9 @@ run: setup
 
 bench: setup
 	$(BIN)/xcheck bench $(SCENE) $(SETS) --np $(NP)
+
+stability: setup
+	$(BIN)/xcheck stability $(SCENE) $(SETS) --np $(NP)
 
 calibrate: setup
 	$(BIN)/xcheck calibrate-walls --np 1

@@ -1,4 +1,5 @@
-"""Bench: error against the duct series versus wall time, several resolutions of each method.
+"""Bench: error against the duct series versus wall time, several resolutions of each method;
+and the SPH stability sweep over time step and sound speed.
 
 The levels are data (`levels()`): SPH refines spacing and kernel cutoff together (h/dx fixed,
 so the same wall calibration applies); OpenFOAM refines the cells across. One invocation runs
@@ -105,3 +106,67 @@ def _fmt(value) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     return str(value)
+
+
+def stability_levels(scene) -> list[tuple[float, float, object]]:
+    """(dt factor, sound speed factor, scene) for every run of the stability sweep."""
+    duration = scene["stability.decay_times"] * scene.decay_time
+    return [(dt, c0, scene.with_values({"sph.dt_factor": dt, "sph.sound_speed_factor": c0,
+                                        "sph.stress_test": True, "run.end_time": duration}))
+            for c0 in scene["stability.sound_speed_factors"] for dt in scene["stability.dt_factors"]]
+
+
+def stability(scene, run_dir: Path, np_ranks: int, run_method) -> dict:
+    """Run every (dt, c0) pair for a few decay times; mark each stable or unstable by its symptom."""
+    rows = []
+    for dt_factor, c0_factor, level in stability_levels(scene):
+        record, _ = run_method(level, "sph", run_dir / f"dt{dt_factor:g}-c{c0_factor:g}", np_ranks)
+        d = record.diagnostics
+        rows.append({"dt_factor": dt_factor, "sound_speed_factor": c0_factor, "dt_s": level.dt,
+                     "status": record.status, "symptom": record.message if record.status != "ok" else "",
+                     "steps": d.get("steps"), "density_spread": d.get("density_spread"),
+                     "lost_atoms": d.get("lost_atoms"), "l2_error": record.errors.get("l2"),
+                     "wall_time_s": record.wall_time_s})
+        if record.status == "interrupted":
+            break
+    with open(run_dir / "stability.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _stability_html(run_dir / "stability.html", scene, rows)
+    status = "interrupted" if rows[-1]["status"] == "interrupted" else \
+        "failed" if any(r["status"] == "failed" for r in rows) else "ok"
+    summary = {"command": "stability", "status": status, "scene": scene.summary(), "rows": rows,
+               "files": {"table": "stability.csv", "report": "stability.html"}}
+    records.write_summary(run_dir, summary)
+    return summary
+
+
+def _stability_html(path: Path, scene, rows) -> None:
+    dts = sorted({r["dt_factor"] for r in rows})
+    c0s = sorted({r["sound_speed_factor"] for r in rows})
+    cell = {(r["dt_factor"], r["sound_speed_factor"]): r for r in rows}
+
+    def text(r):
+        if r is None:
+            return "", "#fff"
+        if r["status"] == "ok":
+            extra = f", L2 {r['l2_error']:.2%}" if r["l2_error"] is not None else ""
+            return f"stable (spread {r['density_spread']:.2%}{extra})", "#dfd"
+        return f"{r['status']}: {r['symptom']}", "#fdd"
+
+    head = "".join(f"<th>dt = {d:g} x limit</th>" for d in dts)
+    body = ""
+    for c in c0s:
+        cells = "".join('<td style="background:{1}">{0}</td>'.format(*map(html.escape, text(cell.get((d, c)))))
+                        for d in dts)
+        body += f"<tr><th>c0 = {c:g} x u_max</th>{cells}</tr>"
+    path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>xcheck stability</title>
+<style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:4px 8px;font-size:90%}}</style></head><body>
+<h1>xcheck SPH stability: {html.escape(scene.name)}</h1>
+<p>Each run: {scene['stability.decay_times']:g} slowest decay times; a blow-up is detected by the deck's
+fix halt (fluid density spread past 10% or a lost atom) or NaN in the thermo output. The stability
+limit: min(0.125 h/c0, 2.5 nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g)).</p>
+<table><tr><th></th>{head}</tr>{body}</table></body></html>
+""")

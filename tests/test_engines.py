@@ -156,3 +156,16 @@ def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
     centres, rate = rotation.rate_curve(rows[:, 1], rows[:, 2])
     assert abs(np.degrees(centres[np.nanargmax(rate)]) - 90) < 20    # fastest across the flow,
     assert np.nanmax(rate) / np.nanmin(rate) > 2.5                    # slowest along it (Jeffery: 4)
+
+
+def test_stability_sweep_marks_each_run_by_its_symptom(tmp_path):
+    out = tmp_path / "sweep"
+    code = main(["stability", str(DUCT), "--out", str(out),
+                 "--set", "stability.dt_factors=[1.0, 7.5]", "--set", "stability.sound_speed_factors=[10.0]",
+                 "--set", "stability.decay_times=1.0"])
+    assert code == 0
+    rows = {r["dt_factor"]: r for r in summary(out)["rows"]}
+    assert rows[1.0]["status"] == "ok" and rows[1.0]["density_spread"] < 0.01
+    assert rows[7.5]["status"] == "unstable" and "density spread" in rows[7.5]["symptom"]
+    html = (out / "stability.html").read_text()
+    assert "stable (spread" in html and "unstable: blow-up detected" in html

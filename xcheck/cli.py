@@ -3,6 +3,7 @@
     xcheck run SCENE.toml --method sph|foam [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
+    xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck calibrate-walls [--np N] [--out DIR]
     xcheck schema
 
@@ -151,6 +152,18 @@ def cmd_bench(args) -> int:
     return EXIT[summary["status"]]
 
 
+def cmd_stability(args) -> int:
+    from comparison import bench
+
+    scene = _scene(args)
+    for _, _, level in bench.stability_levels(scene):
+        check_engines(level, ["sph"])
+    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-stability")
+    summary = bench.stability(scene, run_dir, args.np, run_method)
+    say(f"stability: {run_dir / 'stability.html'}")
+    return EXIT[summary["status"]]
+
+
 def cmd_calibrate(args) -> int:
     from sph_case import walls
 
@@ -186,6 +199,7 @@ def parser() -> argparse.ArgumentParser:
         "--method", choices=("sph", "foam"), required=True)
     scene_command("compare", cmd_compare, "run both methods and write the comparison report")
     scene_command("bench", cmd_bench, "error versus wall time at several resolutions of each method")
+    scene_command("stability", cmd_stability, "SPH stability sweep over time step and sound speed")
     cal = sub.add_parser("calibrate-walls", help="measure the SPH wall offset (writes sph_case/wall_offset.json)")
     cal.add_argument("--np", type=int, default=1)
     cal.add_argument("--out")

@@ -114,6 +114,14 @@ SCHEMA: dict[str, Key] = {
     "bench.foam_cells_across": _key("vector", [10, 20, 40], "bench: OpenFOAM cells across",
                                     (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
                                      f"at least three values >= {MIN_ACROSS}")),
+    "stability.dt_factors": _key("vector", [0.5, 1.0, 2.0, 4.0, 8.0],
+                                 "stability sweep: SPH time steps, as fractions of the stability limit",
+                                 (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 10, "values in (0, 10]")),
+    "stability.sound_speed_factors": _key("vector", [5.0, 10.0, 20.0],
+                                          "stability sweep: c0 / the scene's largest velocity",
+                                          (lambda v: len(v) >= 1 and min(v) >= 1, "values >= 1")),
+    "stability.decay_times": _key("float", 3.0, "stability sweep: simulated time of each run, in slowest "
+                                  "viscous decay times", positive),
     "outputs.write": _key("strings", ["velocity_vtk"], "what a run writes besides summary.json",
                           choices=OUTPUTS),
 }
