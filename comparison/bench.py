@@ -29,7 +29,7 @@ def levels(scene) -> list[tuple[str, str, object, float]]:
         level = scene.with_values({"sph.spacing": scene.spacing * factor,
                                    "sph.smoothing_length": scene.h * factor})
         out.append(("sph", f"dx{level.spacing * 1e6:.3g}um", level, level.spacing))
-    for cells in scene["bench.foam_cells_across"]:
+    for cells in ([] if scene.couette else scene["bench.foam_cells_across"]):  # no mesh particle path yet
         level = scene.with_values({"foam.cells_across": int(cells)})
         out.append(("foam", f"n{int(cells)}", level, min(scene["channel.width"], scene["channel.height"]) / cells))
     return out
@@ -44,28 +44,53 @@ def observed_order(lengths, errors) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
+def grid_convergence(lengths, values) -> dict:
+    """Observed order and fine-level grid-convergence index (Celik et al. 2008, safety 1.25) of a
+    quantity at three resolutions (any ratios); NaN where the three do not converge monotonically."""
+    (h1, f1), (h2, f2), (h3, f3) = sorted(zip(lengths, values))[:3]
+    r21, r32 = h2 / h1, h3 / h2
+    e21, e32 = f2 - f1, f3 - f2
+    if e21 == 0 or e32 / e21 <= 0:
+        return {"order": float("nan"), "gci": float("nan"), "extrapolated": float("nan"), "monotone": False}
+    p = 1.0
+    for _ in range(100):        # fixed point of p = |ln|e32/e21| + ln((r21^p - 1)/(r32^p - 1))| / ln r21
+        p = abs(np.log(abs(e32 / e21)) + np.log((r21**p - 1) / (r32**p - 1))) / np.log(r21)
+    extrapolated = (r21**p * f1 - f2) / (r21**p - 1)
+    return {"order": float(p), "gci": float(1.25 * abs(e21 / f1) / (r21**p - 1)),
+            "extrapolated": float(extrapolated), "monotone": True}
+
+
 def run(scene, run_dir: Path, np_ranks: int, run_method) -> dict:
+    """Duct: L2 error against the series; Couette: the period error against Jeffery."""
     rows = []
     for method, label, level, length in levels(scene):
         record, _ = run_method(level, method, run_dir / f"{method}-{label}", np_ranks)
-        rows.append({"method": method, "level": label, "resolution_m": length, "status": record.status,
-                     "l2_error": record.errors.get("l2"), "max_error": record.errors.get("max"),
-                     "wall_time_s": record.wall_time_s,
-                     "size": record.counts.get("atoms", record.counts.get("cells"))})
+        row = {"method": method, "level": label, "resolution_m": length, "status": record.status}
+        if scene.couette:
+            period_error = record.errors.get("period")
+            row.update(period_s=record.diagnostics.get("period_s"),
+                       error=abs(period_error) if period_error is not None else None)
+        else:
+            row.update(error=record.errors.get("l2"), max_error=record.errors.get("max"))
+        row.update(wall_time_s=record.wall_time_s, size=record.counts.get("atoms", record.counts.get("cells")))
+        rows.append(row)
         if record.status == "interrupted":
             break
-    orders = {m: observed_order([r["resolution_m"] for r in rows if r["method"] == m and r["status"] == "ok"],
-                                [r["l2_error"] for r in rows if r["method"] == m and r["status"] == "ok"])
-              for m in ("sph", "foam")}
+    ok = [r for r in rows if r["status"] == "ok" and r["error"] is not None]
+    orders = {m: observed_order([r["resolution_m"] for r in ok if r["method"] == m],
+                                [r["error"] for r in ok if r["method"] == m]) for m in ("sph", "foam")}
     with open(run_dir / "bench.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     _plot(run_dir / "bench.png", scene, rows, orders)
-    _html(run_dir / "bench.html", scene, rows, orders)
     summary = {"command": "bench", "status": worst([r["status"] for r in rows]), "scene": scene.summary(),
                "rows": rows, "observed_order": orders,
                "files": {"table": "bench.csv", "plot": "bench.png", "report": "bench.html"}}
+    periods = [(r["resolution_m"], r["period_s"]) for r in ok if r.get("period_s")]
+    if len(periods) >= 3:
+        summary["period_convergence"] = grid_convergence(*zip(*periods))
+    _html(run_dir / "bench.html", scene, summary)
     records.write_summary(run_dir, summary)
     return summary
 
@@ -73,15 +98,15 @@ def run(scene, run_dir: Path, np_ranks: int, run_method) -> dict:
 def _plot(path: Path, scene, rows, orders) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for method, marker in (("sph", "o-"), ("foam", "s-")):
-        ok = [r for r in rows if r["method"] == method and r["status"] == "ok"]
+        ok = [r for r in rows if r["method"] == method and r["status"] == "ok" and r["error"]]
         if ok:
-            ax.loglog([r["wall_time_s"] for r in ok], [r["l2_error"] for r in ok], marker,
+            ax.loglog([r["wall_time_s"] for r in ok], [r["error"] for r in ok], marker,
                       label=f"{LABELS[method]} (order {orders[method]:.2f})")
             for r in ok:
-                ax.annotate(r["level"], (r["wall_time_s"], r["l2_error"]), fontsize=7,
+                ax.annotate(r["level"], (r["wall_time_s"], r["error"]), fontsize=7,
                             textcoords="offset points", xytext=(4, 4))
     ax.set_xlabel("wall time [s]")
-    ax.set_ylabel("relative L2 error vs duct series")
+    ax.set_ylabel("|period / Jeffery - 1|" if scene.couette else "relative L2 error vs duct series")
     ax.set_title(f"{scene.name}: error versus run time")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
@@ -90,14 +115,23 @@ def _plot(path: Path, scene, rows, orders) -> None:
     plt.close(fig)
 
 
-def _html(path: Path, scene, rows, orders) -> None:
+def _html(path: Path, scene, summary) -> None:
+    rows = summary["rows"]
     header = "".join(f"<th>{k}</th>" for k in rows[0])
     body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r.values()) + "</tr>" for r in rows)
-    order_text = ", ".join(f"{LABELS[m]} {o:.2f}" for m, o in orders.items())
+    measure = "|period / Jeffery - 1|" if scene.couette else "relative L2 error against the duct series"
+    order_text = ", ".join(f"{LABELS[m]} {o:.2f}" for m, o in summary["observed_order"].items() if o == o)
+    text = f"<p>Error: {measure}. Observed order of that error: {order_text or 'n/a'}.</p>"
+    gci = summary.get("period_convergence")
+    if gci:
+        text += (f"<p>SPH period over the three finest levels: observed order {gci['order']:.2f}, "
+                 f"grid-convergence index {gci['gci']:.2%} on the finest, extrapolated period "
+                 f"{gci['extrapolated'] * 1e6:.1f} us (Jeffery {scene.jeffery_period * 1e6:.1f} us)</p>"
+                 if gci["monotone"] else "<p>SPH period: not monotone over the levels, no GCI.</p>")
     path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>xcheck bench</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #bbb;padding:3px 8px}}</style></head><body>
-<h1>xcheck bench: {html.escape(scene.name)}</h1><p>Observed order of convergence (L2): {order_text}.</p>
+<h1>xcheck bench: {html.escape(scene.name)}</h1>{text}
 <table><tr>{header}</tr>{body}</table><p><img src="bench.png" alt="error versus wall time"></p></body></html>
 """)
 

@@ -56,3 +56,14 @@ def test_rate_curve_recovers_jeffery_rate():
 
 def test_aspect_ratio_from_period_inverts_jeffery():
     assert analytic.jeffery_aspect_ratio(analytic.jeffery_period(2.5, 40.0), 40.0) == pytest.approx(2.5)
+
+
+def test_grid_convergence_recovers_order_and_limit():
+    from comparison.bench import grid_convergence
+
+    lengths = np.array([1.5, 1.0, 0.75])
+    values = 10.0 + 0.3 * lengths**2                     # second order towards 10
+    gci = grid_convergence(lengths, values)
+    assert gci["order"] == pytest.approx(2.0, rel=1e-6) and gci["extrapolated"] == pytest.approx(10.0)
+    assert gci["gci"] == pytest.approx(1.25 * abs(values[1] - values[2]) / values[2] / ((1 / 0.75) ** 2 - 1))
+    assert not grid_convergence(lengths, [10.0, 10.5, 10.2])["monotone"]

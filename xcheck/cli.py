@@ -143,9 +143,8 @@ def cmd_bench(args) -> int:
     from comparison import bench
 
     scene = _scene(args)
-    check_engines(scene, ["sph", "foam"])
-    for level in bench.levels(scene):
-        check_engines(level[2], [level[0]])
+    for method, _, level, _ in bench.levels(scene):
+        check_engines(level, [method])
     run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-bench")
     summary = bench.run(scene, run_dir, args.np, run_method)
     say(f"bench: {run_dir / 'bench.html'}")
