@@ -77,8 +77,11 @@ def run(scene, run_dir: Path, np_ranks: int, run_method) -> dict:
         if record.status == "interrupted":
             break
     ok = [r for r in rows if r["status"] == "ok" and r["error"] is not None]
-    orders = {m: observed_order([r["resolution_m"] for r in ok if r["method"] == m],
-                                [r["error"] for r in ok if r["method"] == m]) for m in ("sph", "foam")}
+    # Jeffery is not the confined limit, so an order of |period - Jeffery| would mean nothing:
+    # a Couette bench judges convergence by the periods themselves (period_convergence below)
+    orders = {} if scene.couette else {
+        m: observed_order([r["resolution_m"] for r in ok if r["method"] == m],
+                          [r["error"] for r in ok if r["method"] == m]) for m in ("sph", "foam")}
     with open(run_dir / "bench.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -100,8 +103,9 @@ def _plot(path: Path, scene, rows, orders) -> None:
     for method, marker in (("sph", "o-"), ("foam", "s-")):
         ok = [r for r in rows if r["method"] == method and r["status"] == "ok" and r["error"]]
         if ok:
+            order = f" (order {orders[method]:.2f})" if method in orders else ""
             ax.loglog([r["wall_time_s"] for r in ok], [r["error"] for r in ok], marker,
-                      label=f"{LABELS[method]} (order {orders[method]:.2f})")
+                      label=f"{LABELS[method]}{order}")
             for r in ok:
                 ax.annotate(r["level"], (r["wall_time_s"], r["error"]), fontsize=7,
                             textcoords="offset points", xytext=(4, 4))
@@ -121,7 +125,7 @@ def _html(path: Path, scene, summary) -> None:
     body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r.values()) + "</tr>" for r in rows)
     measure = "|period / Jeffery - 1|" if scene.couette else "relative L2 error against the duct series"
     order_text = ", ".join(f"{LABELS[m]} {o:.2f}" for m, o in summary["observed_order"].items() if o == o)
-    text = f"<p>Error: {measure}. Observed order of that error: {order_text or 'n/a'}.</p>"
+    text = f"<p>Error: {measure}." + (f" Observed order of that error: {order_text}." if order_text else "") + "</p>"
     gci = summary.get("period_convergence")
     if gci:
         text += (f"<p>SPH period over the three finest levels: observed order {gci['order']:.2f}, "

@@ -134,7 +134,10 @@ centreline = u(centre)/u_ref(centre) - 1. SPH against OpenFOAM uses OpenFOAM as 
 
 
 def write(scene, results: dict, run_dir: Path) -> dict:
-    """results: {method: (RunRecord, common-grid field or None)}. Writes report.html, summary.json."""
+    """results: {method: (RunRecord, common-grid field or rotation curve, or None)}.
+    Writes report.html and summary.json."""
+    if scene.couette:
+        return write_rotation(scene, results, run_dir)
     grid = fields.common_grid(scene)
     reference = fields.analytic_field(scene, grid)
     summary = {"command": "compare", "status": worst([r.status for r, _ in results.values()]),
@@ -152,5 +155,70 @@ def write(scene, results: dict, run_dir: Path) -> dict:
     fields.write_vtk(run_dir / "fields.vtr", grid, vtk)
     summary["files"] = {"report": "report.html", "fields_vtk": "fields.vtr", "plots": images}
     (run_dir / "report.html").write_text(_html(scene, summary, images))
+    records.write_summary(run_dir, summary)
+    return summary
+
+
+def write_rotation(scene, results: dict, run_dir: Path) -> dict:
+    """Periods and |dphi/dt|(phi) of both methods, aligned on the orientation angle, against
+    Jeffery and against each other (SPH's binned curve interpolated at OpenFOAM's angles)."""
+    from comparison import analytic
+
+    curves = {m: c for m, (_, c) in results.items() if c is not None}
+    comparison = {}
+    tolerance = {"sph": scene["compare.sph_tolerance"], "foam": scene["compare.foam_tolerance"]}
+    for method, curve in curves.items():
+        comparison[f"{method}_vs_jeffery"] = {"period_s": curve["period_s"], "reference_s": scene.jeffery_period,
+                                              "period": curve["period_s"] / scene.jeffery_period - 1}
+    if {"sph", "foam"} <= set(curves):
+        sph, foam = curves["sph"], curves["foam"]
+        at = np.interp(foam["phi"], sph["phi"], sph["rate"], period=np.pi)
+        comparison["sph_vs_foam"] = {
+            "period_s": sph["period_s"], "reference_s": foam["period_s"],
+            "period": sph["period_s"] / foam["period_s"] - 1,
+            "rate_l2": float(np.sqrt(np.mean((at - foam["rate"]) ** 2) / np.mean(foam["rate"] ** 2)))}
+    summary = {"command": "compare", "status": worst([r.status for r, _ in results.values()]),
+               "scene": scene.summary(), "methods": {m: r.to_dict() for m, (r, _) in results.items()},
+               "comparison": comparison}
+    import matplotlib.pyplot as plt
+
+    gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fine = np.linspace(0, np.pi, 200)
+    ax.plot(np.degrees(fine), np.abs(analytic.jeffery_rate(fine, lam, gamma)) / gamma, "k-", label="Jeffery")
+    for method, style in (("foam", "s-"), ("sph", "o")):
+        if method in curves:
+            c = curves[method]
+            ax.plot(np.degrees(c["phi"]), c["rate"] / gamma, style, ms=4, mfc="none", label=LABELS[method])
+    ax.set_xlabel("phi mod 180 [deg]")
+    ax.set_ylabel("|dphi/dt| / shear rate")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(f"{scene.name}: lambda = {lam:g}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(run_dir / "rotation.png", dpi=110)
+    plt.close(fig)
+    rows = [_row(["comparison", "period [us]", "reference [us]", "difference", "rate L2"], "th")]
+    for name, c in comparison.items():
+        rows.append(_row([name.replace("_", " "), f"{c['period_s'] * 1e6:.1f}", f"{c['reference_s'] * 1e6:.1f}",
+                          f"{c['period']:+.2%}", _pct(c.get("rate_l2"))]))
+    runs = [_row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
+    for method, (rec, _) in results.items():
+        size = (f"{rec.counts.get('atoms')} atoms, body {rec.counts.get('body_atoms')}" if method == "sph"
+                else f"{rec.counts.get('orientations')} orientations, up to {rec.counts.get('cells')} cells")
+        runs.append(_row([LABELS[method], rec.status, f"{rec.wall_time_s:.1f}", rec.ranks, size, rec.message]))
+    (run_dir / "report.html").write_text(f"""<!doctype html><html><head><meta charset="utf-8">
+<title>xcheck {html.escape(scene.name)}</title><style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}</style></head><body>
+<h1>xcheck: {html.escape(scene.name)}</h1>
+<p>Spheroid lambda = {lam:g} in plane Couette flow, shear rate {gamma:g} 1/s, 2a/H =
+{2 * scene['particle.semi_axes'][0] / scene['channel.height']:.3g}, Re_p = {scene.reynolds:.3g}.
+Status: <b>{summary['status']}</b>.</p>
+<table>{''.join(rows)}</table><h2>Runs</h2><table>{''.join(runs)}</table>
+<p><img src="rotation.png" alt="rotation rate against orientation"></p>
+<p>Each method's own folder holds its rotation.csv and rotation.png; machine-readable: summary.json.</p>
+</body></html>
+""")
+    summary["files"] = {"report": "report.html", "plot": "rotation.png"}
     records.write_summary(run_dir, summary)
     return summary

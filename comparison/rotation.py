@@ -66,58 +66,92 @@ def rate_curve(phi: np.ndarray, rate: np.ndarray, bins: int = 36) -> tuple[np.nd
     return centres, means
 
 
-def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict]:
-    """Errors and diagnostics of a measured rotation against Jeffery; writes rotation.csv and .png."""
-    t, phi, rate = rotation["t"], rotation["phi"], rotation["rate"]
+def period_from_rates(phi: np.ndarray, rate: np.ndarray, harmonics: int = 3) -> float:
+    """Period of a turn from |dphi/dt| at orientations in [0, pi/2] (the orbit's symmetry gives
+    the rest): a cosine series in 2 phi through the rates, then T = 4 int_0^pi/2 dphi / |rate|.
+    Jeffery's rate is exactly a0 + a1 cos 2 phi; the higher terms take up the confinement."""
+    terms = min(harmonics, len(phi))
+    basis = np.column_stack([np.cos(2 * k * phi) for k in range(terms)])
+    coefficients = np.linalg.lstsq(basis, np.abs(rate), rcond=None)[0]
+    fine = np.linspace(0, np.pi / 2, 2001)
+    fitted = np.column_stack([np.cos(2 * k * fine) for k in range(terms)]) @ coefficients
+    return float(4 * np.trapezoid(1 / fitted, fine))
+
+
+def _against_jeffery(scene, measured: float | None, phi: np.ndarray, rate: np.ndarray) -> tuple[dict, dict]:
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
-    jeffery = scene.jeffery_period
-    measured = period(t, phi, scene["run.half_orbits"])
-    centres, curve = rate_curve(phi, rate)
-    reference = np.abs(analytic.jeffery_rate(centres, lam, gamma))
-    good = np.isfinite(curve)
-    diagnostics = {"period_s": measured, "jeffery_period_s": jeffery,
-                   "aspect_ratio_nominal": lam,
+    reference = np.abs(analytic.jeffery_rate(phi, lam, gamma))
+    good = np.isfinite(rate)
+    errors = {"period": measured / scene.jeffery_period - 1 if measured else float("nan"),
+              "rate_l2": float(np.sqrt(np.mean((np.abs(rate[good]) - reference[good]) ** 2)
+                                       / np.mean(reference[good] ** 2)))}
+    diagnostics = {"period_s": measured, "jeffery_period_s": scene.jeffery_period, "aspect_ratio_nominal": lam,
                    "aspect_ratio_from_period": analytic.jeffery_aspect_ratio(measured, gamma) if measured else None,
                    "particle_reynolds": scene.reynolds,
-                   "confinement": 2 * scene["particle.semi_axes"][0] / scene["channel.height"],
-                   "turned_rad": float(phi[0] - phi[-1])}
-    errors = {"period": measured / jeffery - 1 if measured else float("nan"),
-              "rate_l2": float(np.sqrt(np.mean((curve[good] - reference[good]) ** 2) / np.mean(reference[good] ** 2)))}
-    with open(run_dir / "rotation.csv", "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["time_s", "phi_rad", "dphi_dt_1_s"])
-        writer.writerows(zip(t, phi, rate))
-    _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured)
+                   "confinement": 2 * scene["particle.semi_axes"][0] / scene["channel.height"]}
     return errors, diagnostics
 
 
+def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict, dict]:
+    """A measured rotation against Jeffery; writes rotation.csv and rotation.png. Returns the
+    errors, the diagnostics and the curve {"phi", "rate"} (|dphi/dt| at phi in [0, pi)).
+
+    `rotation` is a time series (SPH: t, phi, rate) or a table of torque-free rates at fixed
+    orientations (quasi-static OpenFOAM: phi, rate)."""
+    phi, rate = rotation["phi"], rotation["rate"]
+    if "t" in rotation:
+        t = rotation["t"]
+        measured = period(t, phi, scene["run.half_orbits"])
+        centres, curve = rate_curve(phi, rate)
+        errors, diagnostics = _against_jeffery(scene, measured, centres, curve)
+        diagnostics["turned_rad"] = float(phi[0] - phi[-1])
+        columns, table = ["time_s", "phi_rad", "dphi_dt_1_s"], zip(t, phi, rate)
+    else:
+        measured = period_from_rates(phi, rate)
+        t, centres, curve = None, phi, np.abs(rate)
+        errors, diagnostics = _against_jeffery(scene, measured, phi, rate)
+        columns, table = ["phi_rad", "dphi_dt_1_s"], zip(phi, rate)
+    with open(run_dir / "rotation.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        writer.writerows(table)
+    _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured)
+    return errors, diagnostics, {"phi": centres, "rate": curve, "period_s": measured}
+
+
 def _plot(path: Path, scene, t, phi, centres, curve, measured) -> None:
+    """phi(t) against Jeffery (time series only) and |dphi/dt|(phi) against Jeffery."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    # Jeffery's phi(t) from phi = 0: tan(phi) = -tan(gamma t / (lambda + 1/lambda)) / lambda
-    tj = np.linspace(0, t[-1] - t[0], 400)
-    phase = gamma * tj / (lam + 1 / lam)
-    axes[0].plot(tj * 1e6, -np.unwrap(2 * np.arctan2(np.sin(phase), lam * np.cos(phase))) / 2, "k-",
-                 label="Jeffery")
-    axes[0].plot((t - t[0]) * 1e6, phi - phi[0], "o", ms=2.5, mfc="none", label="SPH (LAMMPS)")
-    axes[0].set_xlabel("t [us]")
-    axes[0].set_ylabel("phi - phi0 [rad]")
+    label = "SPH (LAMMPS)" if t is not None else "OpenFOAM quasi-static"
+    fig, axes = plt.subplots(1, 2 if t is not None else 1, figsize=(10 if t is not None else 5.5, 3.8),
+                             squeeze=False)
+    axes = axes[0]
     title = f"period {measured * 1e6:.1f} us" if measured else "period not reached"
-    axes[0].set_title(f"{title}; Jeffery {scene.jeffery_period * 1e6:.1f} us", fontsize=10)
+    if t is not None:
+        # Jeffery's phi(t) from phi = 0: tan(phi) = -tan(gamma t / (lambda + 1/lambda)) / lambda
+        tj = np.linspace(0, t[-1] - t[0], 400)
+        phase = gamma * tj / (lam + 1 / lam)
+        axes[0].plot(tj * 1e6, -np.unwrap(2 * np.arctan2(np.sin(phase), lam * np.cos(phase))) / 2, "k-",
+                     label="Jeffery")
+        axes[0].plot((t - t[0]) * 1e6, phi - phi[0], "o", ms=2.5, mfc="none", label=label)
+        axes[0].set_xlabel("t [us]")
+        axes[0].set_ylabel("phi - phi0 [rad]")
     fine = np.linspace(0, np.pi, 200)
-    axes[1].plot(np.degrees(fine), np.abs(analytic.jeffery_rate(fine, lam, gamma)) / gamma, "k-", label="Jeffery")
-    axes[1].plot(np.degrees(centres), curve / gamma, "o", ms=3.5, mfc="none", label="SPH (LAMMPS)")
-    axes[1].set_xlabel("phi mod 180 [deg]")
-    axes[1].set_ylabel("|dphi/dt| / shear rate")
+    axes[-1].plot(np.degrees(fine), np.abs(analytic.jeffery_rate(fine, lam, gamma)) / gamma, "k-", label="Jeffery")
+    axes[-1].plot(np.degrees(centres), curve / gamma, "o", ms=3.5, mfc="none", label=label)
+    axes[-1].set_xlabel("phi mod 180 [deg]")
+    axes[-1].set_ylabel("|dphi/dt| / shear rate")
+    axes[0].set_title(f"{title}; Jeffery {scene.jeffery_period * 1e6:.1f} us", fontsize=10)
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.suptitle(f"{scene.name}: lambda = {lam:g}, Re_p = {scene.reynolds:.3g}")
+    fig.suptitle(f"{scene.name}: lambda = {lam:g}, 2a/H = {2 * scene['particle.semi_axes'][0] / scene['channel.height']:.3g}, "
+                 f"Re_p = {scene.reynolds:.3g}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -65,14 +65,14 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> tuple[int, int]:
     return ny, nz
 
 
-def _run_utility(args: list[str], case_dir: Path, log_name: str, np_ranks: int = 1) -> int:
+def run_utility(args: list[str], case_dir: Path, log_name: str, np_ranks: int = 1) -> int:
     command = ([FOAM_MPIRUN, "-np", str(np_ranks)] + args + ["-parallel"]) if np_ranks > 1 else args
     with open(case_dir / log_name, "w") as log:
         return subprocess.call(command + ["-case", str(case_dir)], stdout=log, stderr=subprocess.STDOUT,
                                env=foam_env())
 
 
-def _fatal_line(log: Path) -> str:
+def fatal_line(log: Path) -> str:
     text = log.read_text(errors="replace") if log.exists() else ""
     lines = [line.strip() for line in text.splitlines() if line.strip()]
     for i, line in enumerate(lines):
@@ -103,11 +103,11 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
     try:
         for args, log_name, ranks in stages:
             t0 = time.perf_counter()
-            rc = _run_utility(args, case_dir, log_name, ranks)
+            rc = run_utility(args, case_dir, log_name, ranks)
             record.diagnostics[f"{args[0]}_wall_time_s"] = time.perf_counter() - t0
             if rc != 0:
                 record.status = "failed"
-                record.message = f"{args[0]} failed: {_fatal_line(case_dir / log_name)}"
+                record.message = f"{args[0]} failed: {fatal_line(case_dir / log_name)}"
                 break
             if args[0] == "pimpleFoam":
                 residuals = [float(r) for r in RESIDUAL.findall((case_dir / log_name).read_text())]

@@ -169,3 +169,17 @@ def test_stability_sweep_marks_each_run_by_its_symptom(tmp_path):
     assert rows[7.5]["status"] == "unstable" and "density spread" in rows[7.5]["symptom"]
     html = (out / "stability.html").read_text()
     assert "stable (spread" in html and "unstable: blow-up detected" in html
+
+
+def test_quasi_static_sphere_turns_at_half_the_shear_rate(tmp_path):
+    """A sphere (lambda = 1) at the centre of the cell: torque-free rotation at shear_rate / 2."""
+    from xcheck import scene as scenes
+
+    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", SMALL_JEFFERY + [
+        "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]", "foam.orientations=3", "foam.surface_level=2",
+        "foam.cells_across=16"])
+    record, curve = run_method(scene, "foam", tmp_path)
+    assert record.status == "ok" and all(q["mesh_ok"] for q in record.diagnostics["mesh_quality"])
+    np.testing.assert_allclose(curve["rate"], scene["flow.shear_rate"] / 2, rtol=0.01)
+    assert record.errors["period"] == pytest.approx(0, abs=0.01)       # Jeffery at lambda = 1: 4 pi / shear
+    assert (tmp_path / "rotation.png").stat().st_size > 0

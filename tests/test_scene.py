@@ -21,6 +21,8 @@ def errors_of(*overrides):
     ("sph.dt_factor=20", "sph.dt_factor", "20", "(0, 1]"),
     ("sph.stress_test=1", "sph.stress_test", "1", "true or false"),
     ("foam.cells_across=2", "foam.cells_across", "2", ">= 3"),
+    ("foam.orientations=2", "foam.orientations", "2", ">= 3"),
+    ("foam.surface_level=9", "foam.surface_level", "9", "in 0..6"),
     ("sph.wall_treatment=adami", "sph.wall_treatment", "adami", "calibrated, none"),
     ("outputs.write=['movie']", "outputs.write", "movie", "velocity_vtk"),
     ("run.steady_tolerance=0.5", "run.steady_tolerance", "0.5", "(0, 0.1]"),
@@ -160,12 +162,6 @@ def test_tumbling_particle_must_clear_the_plates():
         scenes.load(JEFFERY, ["particle.center=[10e-6, 6e-6, 5e-6]"])
     [line] = caught.value.lines
     assert "particles across the smallest gap (particle.center" in line
-
-
-def test_cli_refuses_foam_for_couette_before_any_engine(tmp_path, capsys):
-    assert main(["compare", str(JEFFERY), "--out", str(tmp_path / "x")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "flow.kind = 'couette'" in err[0] and not (tmp_path / "x").exists()
 
 
 def test_sph_refuses_a_particle_that_is_not_neutrally_buoyant(tmp_path, capsys):

@@ -33,11 +33,12 @@ def say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+ENGINES = {("sph", "duct"): "sph_case.case", ("sph", "couette"): "sph_case.case",
+           ("foam", "duct"): "foam_cases.case", ("foam", "couette"): "foam_cases.quasistatic"}
+
+
 def check_engines(scene, methods) -> None:
     """Inputs that only a method can judge (the SPH wall calibration range), before any engine starts."""
-    if scene.couette and "foam" in methods:
-        raise scenes.InputError("flow.kind = 'couette': the OpenFOAM particle paths (overset, quasi-static) "
-                                "are not built yet; run it with --method sph")
     if "sph" in methods:
         from sph_case import case
         case.check(scene)
@@ -46,9 +47,10 @@ def check_engines(scene, methods) -> None:
 def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
     """One engine run, judged against its analytic reference; writes run_dir/summary.json.
 
-    Returns (record, the field on the common grid, or None: for a Couette scene, or a failed run).
+    Returns (record, result): the field on the common grid (duct) or the rotation curve
+    {"phi", "rate", "period_s"} (Couette); None for a run that did not finish.
     """
-    module = importlib.import_module({"sph": "sph_case.case", "foam": "foam_cases.case"}[method])
+    module = importlib.import_module(ENGINES[method, scene["flow.kind"]])
     run_dir.mkdir(parents=True, exist_ok=True)
     judge = _run_rotation if scene.couette else _run_field
     try:
@@ -98,7 +100,7 @@ def _run_rotation(scene, method: str, module, run_dir: Path, np_ranks: int):
     record, turning = module.run_couette(scene, run_dir, np_ranks, say=say)
     if turning is None:
         return record, None
-    record.errors, found = rotation.judge(scene, turning, run_dir)
+    record.errors, found, curve = rotation.judge(scene, turning, run_dir)
     record.diagnostics.update(found)
     record.files.update(rotation_csv="rotation.csv", rotation_plot="rotation.png")
     if found["period_s"]:
@@ -107,7 +109,7 @@ def _run_rotation(scene, method: str, module, run_dir: Path, np_ranks: int):
             f"wall time {record.wall_time_s:.1f} s")
     else:
         say(f"{method}: {record.status}, the axis turned {found['turned_rad']:.2f} rad: no period measured")
-    return record, None
+    return record, curve
 
 
 def _scene(args):

@@ -99,8 +99,13 @@ SCHEMA: dict[str, Key] = {
                                "none: stock walls", choices=("calibrated", "none")),
     "sph.periodic_length": _key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                 "particle, else 3 h, enough for x-invariant flow)", positive),
-    "foam.cells_across": _key("int", 20, "cells across the smaller channel side",
+    "foam.cells_across": _key("int", 20, "cells across the smaller channel side (couette: background "
+                              "cells across the gap)",
                               (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
+    "foam.orientations": _key("int", 7, "couette: orientations in [0, 90] deg of the quasi-static solves",
+                              (lambda v: v >= 3, ">= 3")),
+    "foam.surface_level": _key("int", 3, "couette: snappyHexMesh refinement level at the particle "
+                               "(each level halves the background cell)", (lambda v: 0 <= v <= 6, "in 0..6")),
     "foam.residual": _key("float", 1e-8, "steady when the Ux initial residual of a step is below this "
                           "(sets the number of implicit steps)", positive),
     "foam.max_steps": _key("int", 50, "limit on the implicit time steps", positive),

@@ -1,0 +1,142 @@
+"""Quasi-static OpenFOAM reference for a spheroid in Couette flow: the cheap mesh reference.
+
+At each orientation phi of the major axis (in the x-z plane) the particle is held fixed in a
+body-fitted mesh (blockMesh box, cyclic in x and y, snappyHexMesh around meshes/spheroid.py's
+surface) and two steady low-Re solves give its torque about the vorticity axis y:
+  A: plates moving at -+U, particle at rest       -> T_A
+  B: plates at rest, particle turning at omega_B  -> T_B
+Stokes flow is linear, so the torque-free rotation rate is omega(phi) = -T_A omega_B / T_B.
+By the symmetry of the centred particle omega(phi) = omega(pi - phi), so phi in [0, pi/2]
+suffices; the period follows by integrating dphi / omega over a turn (comparison.rotation).
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+from foamlib import FoamFile
+
+from foam_cases.case import fatal_line, run_utility
+from meshes import spheroid
+from xcheck import units
+from xcheck.record import RunRecord
+
+TEMPLATE = Path(__file__).with_name("couette")
+MOMENT = re.compile(r"^\s*\S+\s+\(\s*\S+\s+(\S+)\s+\S+\s*\)")     # total torque, y component
+
+
+class FoamFailure(RuntimeError):
+    pass
+
+
+def orientations(scene) -> np.ndarray:
+    return np.linspace(0, np.pi / 2, scene["foam.orientations"])
+
+
+def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
+    """Copy the template and size it from the scene; the particle's axis at angle phi."""
+    shutil.copytree(TEMPLATE, case_dir)
+    um = units.LENGTH
+    length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
+    cell = height / scene["foam.cells_across"]
+    mesh = FoamFile(case_dir / "system/blockMeshDict")
+    mesh["L"], mesh["W"], mesh["H"] = length, width, height
+    mesh["nx"], mesh["ny"], mesh["nz"] = (max(1, round(s / cell)) for s in (length, width, height))
+    snappy = FoamFile(case_dir / "system/snappyHexMeshDict")
+    level = scene["foam.surface_level"]
+    snappy["castellatedMeshControls", "refinementSurfaces", "particle", "level"] = [level, level]
+    snappy["castellatedMeshControls", "locationInMesh"] = [0.5013 * cell, 0.5017 * cell, 0.5019 * cell]
+    centre = np.asarray(scene["particle.center"], float)
+    spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
+                       spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um,
+                                        [np.cos(phi), 0.0, np.sin(phi)]))
+    control = FoamFile(case_dir / "system/controlDict")
+    control["functions", "forces", "CofR"] = centre.tolist()
+    control["functions", "forces", "rhoInf"] = scene["fluid.density"]
+    FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
+    FoamFile(case_dir / "0/U")["boundaryField", "particle", "origin"] = centre.tolist()
+    decompose = FoamFile(case_dir / "system/decomposeParDict")
+    decompose["numberOfSubdomains"] = np_ranks
+    decompose["coeffs", "n"] = [np_ranks, 1, 1]
+
+
+def _stage(args, case_dir: Path, log: str, ranks: int = 1) -> None:
+    if run_utility(args, case_dir, log, ranks) != 0:
+        raise FoamFailure(f"{args[0]} failed: {fatal_line(case_dir / log)}")
+
+
+def mesh(case_dir: Path) -> dict:
+    """blockMesh, snappyHexMesh, scale to metres, checkMesh; returns the quality figures."""
+    _stage(["blockMesh"], case_dir, "log.blockMesh")
+    _stage(["snappyHexMesh", "-overwrite"], case_dir, "log.snappyHexMesh")
+    _stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
+    _stage(["checkMesh"], case_dir, "log.checkMesh")
+    text = (case_dir / "log.checkMesh").read_text()
+
+    def number(pattern):
+        m = re.search(pattern, text)
+        return float(m[1]) if m else float("nan")
+
+    return {"cells": int(number(r"cells:\s+(\d+)")), "max_non_orthogonality": number(r"Max: ([\d.]+) average"),
+            "max_skewness": number(r"Max skewness = ([\d.eE+-]+)"), "mesh_ok": "Mesh OK." in text,
+            "particle_faces": int(number(r"particle\s+(\d+)\s+\d+"))}
+
+
+def torque(case_dir: Path, plate_speed: float, omega: float, np_ranks: int, tag: str) -> tuple[float, int]:
+    """Steady solve with the given plate speed and particle spin; the y torque and iterations."""
+    for stale in [*case_dir.glob("processor*"), *case_dir.glob("postProcessing"),
+                  *(p for p in case_dir.iterdir() if p.name.isdigit() and p.name != "0")]:
+        shutil.rmtree(stale)                # the previous solve's results and torques
+    velocity = FoamFile(case_dir / "0/U")
+    velocity["boundaryField", "bottom", "value"] = [-plate_speed, 0.0, 0.0]
+    velocity["boundaryField", "top", "value"] = [plate_speed, 0.0, 0.0]
+    velocity["boundaryField", "particle", "omega"] = omega
+    if np_ranks > 1:
+        _stage(["decomposePar", "-force"], case_dir, f"log.decomposePar.{tag}")
+    _stage(["simpleFoam"], case_dir, f"log.simpleFoam.{tag}", np_ranks)
+    rows = [m for m in map(MOMENT.match, (case_dir / "postProcessing/forces/0/moment.dat").read_text().splitlines())
+            if m]
+    log = (case_dir / f"log.simpleFoam.{tag}").read_text()
+    converged = re.search(r"SIMPLE solution converged in (\d+) iterations", log)
+    if not converged:
+        raise FoamFailure(f"simpleFoam ({tag}) did not converge within the iteration limit")
+    return float(rows[-1][1]), int(converged[1])
+
+
+def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """omega(phi) at the scene's orientations; returns (RunRecord, {"phi", "rate", ...})."""
+    record = RunRecord(method="foam", ranks=np_ranks)
+    spin = scene["flow.shear_rate"] / 2
+    angles = orientations(scene)
+    rates, qualities, iterations = [], [], []
+    start = time.perf_counter()
+    try:
+        for k, phi in enumerate(angles):
+            case_dir = run_dir / f"phi{np.degrees(phi):05.1f}"
+            write_case(scene, case_dir, phi, np_ranks)
+            quality = mesh(case_dir)
+            if not quality["mesh_ok"]:
+                raise FoamFailure(f"checkMesh failed at phi = {np.degrees(phi):.1f} deg (see {case_dir}/log.checkMesh)")
+            driven, n_a = torque(case_dir, scene.u_max, 0.0, np_ranks, "shear")
+            resisted, n_b = torque(case_dir, 0.0, spin, np_ranks, "spin")
+            omega = -driven * spin / resisted
+            rates.append(-omega)                   # dphi/dt = -omega_y
+            qualities.append(quality)
+            iterations.append(n_a + n_b)
+            say(f"foam: phi = {np.degrees(phi):5.1f} deg ({k + 1}/{len(angles)}): {quality['cells']} cells, "
+                f"omega_y = {omega:.5g} rad/s ({omega / scene['flow.shear_rate']:.4f} x shear rate), "
+                f"{n_a}+{n_b} SIMPLE iterations")
+    except FoamFailure as failure:
+        record.status, record.message = "failed", str(failure)
+    except KeyboardInterrupt:
+        record.status, record.message = "interrupted", "interrupted by the user; logs kept"
+    record.wall_time_s = time.perf_counter() - start
+    if record.status != "ok":
+        return record, None
+    record.counts = {"orientations": len(angles), "cells": max(q["cells"] for q in qualities)}
+    record.diagnostics.update({"mesh_quality": qualities, "simple_iterations": iterations,
+                               "surface_level": scene["foam.surface_level"]})
+    return record, {"phi": angles, "rate": np.array(rates)}

@@ -1,0 +1,1 @@
+"""Mesh builders driven by the scene: surfaces in micrometres for OpenFOAM's meshers."""
