@@ -4,7 +4,7 @@ At each orientation phi of the major axis (in the x-z plane) the particle is hel
 body-fitted mesh (blockMesh box, cyclic in x and y, snappyHexMesh around meshes/spheroid.py's
 surface) and two steady low-Re solves give its torque about the vorticity axis y:
   A: plates moving at -+U, particle at rest       -> T_A
-  B: plates at rest, particle turning at omega_B  -> T_B
+  B: plates at rest, particle turning at omega_B  -> T_B  (a rigid rotation imposed face by face)
 Stokes flow is linear, so the torque-free rotation rate is omega(phi) = -T_A omega_B / T_B.
 By the symmetry of the centred particle omega(phi) = omega(pi - phi), so phi in [0, pi/2]
 suffices; the period follows by integrating dphi / omega over a turn (comparison.rotation).
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from foamlib import FoamFile
+from foamlib import FoamFieldFile, FoamFile
 
 from foam_cases.case import fatal_line, run_utility
 from meshes import spheroid
@@ -57,7 +57,6 @@ def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
     control["functions", "forces", "CofR"] = centre.tolist()
     control["functions", "forces", "rhoInf"] = scene["fluid.density"]
     FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
-    FoamFile(case_dir / "0/U")["boundaryField", "particle", "origin"] = centre.tolist()
     decompose = FoamFile(case_dir / "system/decomposeParDict")
     decompose["numberOfSubdomains"] = np_ranks
     decompose["coeffs", "n"] = [np_ranks, 1, 1]
@@ -85,15 +84,27 @@ def mesh(case_dir: Path) -> dict:
             "particle_faces": int(number(r"particle\s+(\d+)\s+\d+"))}
 
 
-def torque(case_dir: Path, plate_speed: float, omega: float, np_ranks: int, tag: str) -> tuple[float, int]:
-    """Steady solve with the given plate speed and particle spin; the y torque and iterations."""
+def face_centres(case_dir: Path, patch: str = "particle") -> np.ndarray:
+    """Face centres of a patch [m] (postProcess writeCellCentres at time 0)."""
+    _stage(["postProcess", "-func", "writeCellCentres", "-time", "0"], case_dir, "log.writeCellCentres")
+    centres = FoamFieldFile(case_dir / "0/C")["boundaryField", patch, "value"]
+    for name in ("C", "Cx", "Cy", "Cz"):
+        (case_dir / "0" / name).unlink(missing_ok=True)     # not fields of the solve
+    return np.asarray(centres)
+
+
+def torque(case_dir: Path, plate_speed: float, wall_velocity: np.ndarray, np_ranks: int,
+           tag: str) -> tuple[float, int]:
+    """Steady solve with the given plate speed and particle surface velocity (per face, a rigid
+    rotation: rotatingWallVelocity would drop its normal part, which a turning spheroid has);
+    returns the y torque and the SIMPLE iterations."""
     for stale in [*case_dir.glob("processor*"), *case_dir.glob("postProcessing"),
                   *(p for p in case_dir.iterdir() if p.name.isdigit() and p.name != "0")]:
         shutil.rmtree(stale)                # the previous solve's results and torques
     velocity = FoamFile(case_dir / "0/U")
     velocity["boundaryField", "bottom", "value"] = [-plate_speed, 0.0, 0.0]
     velocity["boundaryField", "top", "value"] = [plate_speed, 0.0, 0.0]
-    velocity["boundaryField", "particle", "omega"] = omega
+    velocity["boundaryField", "particle"] = {"type": "fixedValue", "value": wall_velocity}
     if np_ranks > 1:
         _stage(["decomposePar", "-force"], case_dir, f"log.decomposePar.{tag}")
     _stage(["simpleFoam"], case_dir, f"log.simpleFoam.{tag}", np_ranks)
@@ -120,8 +131,10 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
             quality = mesh(case_dir)
             if not quality["mesh_ok"]:
                 raise FoamFailure(f"checkMesh failed at phi = {np.degrees(phi):.1f} deg (see {case_dir}/log.checkMesh)")
-            driven, n_a = torque(case_dir, scene.u_max, 0.0, np_ranks, "shear")
-            resisted, n_b = torque(case_dir, 0.0, spin, np_ranks, "spin")
+            arm = face_centres(case_dir) - np.asarray(scene["particle.center"])
+            spinning = np.cross([0.0, spin, 0.0], arm)             # rigid rotation about y
+            driven, n_a = torque(case_dir, scene.u_max, np.zeros_like(arm), np_ranks, "shear")
+            resisted, n_b = torque(case_dir, 0.0, spinning, np_ranks, "spin")
             omega = -driven * spin / resisted
             rates.append(-omega)                   # dphi/dt = -omega_y
             qualities.append(quality)
