@@ -108,7 +108,10 @@ def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict, dict]:
         columns, table = ["time_s", "phi_rad", "dphi_dt_1_s"], zip(t, phi, rate)
     else:
         measured = period_from_rates(phi, rate)
-        t, centres, curve = None, phi, np.abs(rate)
+        # the orbit's symmetry, omega(phi) = omega(pi - phi), completes the curve over [0, pi)
+        keep = phi < np.pi / 2 - 1e-9
+        t, centres = None, np.r_[phi, np.pi - phi[keep][::-1]]
+        curve = np.abs(np.r_[rate, rate[keep][::-1]])
         errors, diagnostics = _against_jeffery(scene, measured, phi, rate)
         columns, table = ["phi_rad", "dphi_dt_1_s"], zip(phi, rate)
     with open(run_dir / "rotation.csv", "w", newline="") as f:

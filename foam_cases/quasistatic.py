@@ -93,6 +93,30 @@ def face_centres(case_dir: Path, patch: str = "particle") -> np.ndarray:
     return np.asarray(centres)
 
 
+def face_areas(case_dir: Path, patch: str = "particle") -> np.ndarray:
+    """Face area vectors of a patch [m^2] from constant/polyMesh (0.5 sum p_i x p_i+1: the vector
+    area OpenFOAM's triangle decomposition gives too)."""
+    mesh_dir = case_dir / "constant/polyMesh"
+    entry = dict(FoamFile(mesh_dir / "boundary")[None])[patch]
+    points = np.array(re.findall(r"^\(([-+0-9.eE]+) ([-+0-9.eE]+) ([-+0-9.eE]+)\)$",
+                                 (mesh_dir / "points").read_text(), re.M), float)
+    faces = re.findall(r"^\d+\(([\d ]+)\)$", (mesh_dir / "faces").read_text(), re.M)
+    start, count = int(entry["startFace"]), int(entry["nFaces"])
+    areas = []
+    for face in faces[start:start + count]:
+        p = points[[int(i) for i in face.split()]]
+        areas.append(0.5 * np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0))
+    return np.array(areas)
+
+
+def without_net_flux(velocity: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """Remove the small net flux a rigid rotation has through a snapped, warped surface (a closed
+    domain must conserve mass exactly): subtract a uniform normal velocity."""
+    magnitude = np.linalg.norm(areas, axis=1)
+    flux = np.einsum("ij,ij->", velocity, areas)
+    return velocity - (flux / magnitude.sum()) * areas / magnitude[:, None]
+
+
 def torque(case_dir: Path, plate_speed: float, wall_velocity: np.ndarray, np_ranks: int,
            tag: str) -> tuple[float, int]:
     """Steady solve with the given plate speed and particle surface velocity (per face, a rigid
@@ -132,7 +156,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
             if not quality["mesh_ok"]:
                 raise FoamFailure(f"checkMesh failed at phi = {np.degrees(phi):.1f} deg (see {case_dir}/log.checkMesh)")
             arm = face_centres(case_dir) - np.asarray(scene["particle.center"])
-            spinning = np.cross([0.0, spin, 0.0], arm)             # rigid rotation about y
+            spinning = without_net_flux(np.cross([0.0, spin, 0.0], arm), face_areas(case_dir))
             driven, n_a = torque(case_dir, scene.u_max, np.zeros_like(arm), np_ranks, "shear")
             resisted, n_b = torque(case_dir, 0.0, spinning, np_ranks, "spin")
             omega = -driven * spin / resisted
