@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from comparison import fields  # noqa: E402
+from comparison import analytic, fields  # noqa: E402
 from xcheck import record as records  # noqa: E402
 
 SEVERITY = ("ok", "unstable", "failed", "interrupted")
@@ -162,8 +162,6 @@ def write(scene, results: dict, run_dir: Path) -> dict:
 def write_rotation(scene, results: dict, run_dir: Path) -> dict:
     """Periods and |dphi/dt|(phi) of both methods, aligned on the orientation angle, against
     Jeffery and against each other (SPH's binned curve interpolated at OpenFOAM's angles)."""
-    from comparison import analytic
-
     curves = {m: c for m, (_, c) in results.items() if c is not None}
     comparison = {}
     tolerance = {"sph": scene["compare.sph_tolerance"], "foam": scene["compare.foam_tolerance"]}
@@ -180,8 +178,6 @@ def write_rotation(scene, results: dict, run_dir: Path) -> dict:
     summary = {"command": "compare", "status": worst([r.status for r, _ in results.values()]),
                "scene": scene.summary(), "methods": {m: r.to_dict() for m, (r, _) in results.items()},
                "comparison": comparison}
-    import matplotlib.pyplot as plt
-
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     fine = np.linspace(0, np.pi, 200)

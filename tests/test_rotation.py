@@ -67,3 +67,25 @@ def test_grid_convergence_recovers_order_and_limit():
     assert gci["order"] == pytest.approx(2.0, rel=1e-6) and gci["extrapolated"] == pytest.approx(10.0)
     assert gci["gci"] == pytest.approx(1.25 * abs(values[1] - values[2]) / values[2] / ((1 / 0.75) ** 2 - 1))
     assert not grid_convergence(lengths, [10.0, 10.5, 10.2])["monotone"]
+
+
+def test_rotation_report_aligns_both_methods_on_the_angle(tmp_path):
+    from comparison import report
+    from xcheck import scene as scenes
+    from xcheck.record import RunRecord
+    from tests.conftest import DUCT
+
+    scene = scenes.load(DUCT.parent / "jeffery_l3.toml")
+    lam, gamma = scene.aspect_ratio, scene["flow.shear_rate"]
+    phi_sph, phi_foam = np.linspace(0, np.pi, 36, endpoint=False), np.linspace(0, np.pi, 13, endpoint=False)
+    exact = lambda phi: np.abs(analytic.jeffery_rate(phi, lam, gamma))          # noqa: E731
+    results = {"foam": (RunRecord(method="foam"), {"phi": phi_foam, "rate": exact(phi_foam),
+                                                   "period_s": scene.jeffery_period}),
+               "sph": (RunRecord(method="sph"), {"phi": phi_sph, "rate": 1.1 * exact(phi_sph),
+                                                 "period_s": scene.jeffery_period / 1.1})}
+    summary = report.write(scene, results, tmp_path)
+    c = summary["comparison"]
+    assert c["sph_vs_foam"]["period"] == pytest.approx(1 / 1.1 - 1)
+    assert c["sph_vs_foam"]["rate_l2"] == pytest.approx(0.1, rel=0.05)      # interpolated on foam's angles
+    assert c["foam_vs_jeffery"]["period"] == pytest.approx(0)
+    assert (tmp_path / "rotation.png").stat().st_size > 0 and "sph vs foam" in (tmp_path / "report.html").read_text()
