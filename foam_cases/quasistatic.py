@@ -50,6 +50,7 @@ def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
     snappy["castellatedMeshControls", "refinementSurfaces", "particle", "level"] = [level, level]
     snappy["castellatedMeshControls", "locationInMesh"] = [0.5013 * cell, 0.5017 * cell, 0.5019 * cell]
     centre = np.asarray(scene["particle.center"], float)
+    (case_dir / "constant/triSurface").mkdir(exist_ok=True)       # (git keeps no empty folder)
     spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
                        spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um,
                                         [np.cos(phi), 0.0, np.sin(phi)]))
