@@ -367,6 +367,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
     b_lat = math.sqrt(2.5 * min(inertia) / mass)
     a_lat = math.sqrt(5 * np.mean(sorted(inertia)[1:]) / mass - b_lat**2)
     record.counts["body_atoms"] = int(n_body)
+    record.counts["fluid_atoms"] -= int(n_body)          # the body was carved out of the fluid lattice
     record.diagnostics.update({"aspect_ratio_lattice": a_lat / b_lat,
                                "body_semi_axes_lattice_m": [a_lat / um, b_lat / um]})
     image = np.column_stack([col[f"f_body[1][{k}]"] for k in (26, 27, 28)])

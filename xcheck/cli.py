@@ -55,7 +55,7 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
     judge = _run_rotation if scene.couette else _run_field
     try:
         record, field = judge(scene, method, module, run_dir, np_ranks)
-    except FileNotFoundError as error:          # an engine binary missing: say which
+    except FileNotFoundError as error:          # an engine binary, or a file it should have written, missing
         record, field = records.RunRecord(method=method, status="failed", message=str(error)), None
     if record.status != "ok":
         say(f"{method}: {record.status}: {record.message}")
