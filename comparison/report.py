@@ -15,7 +15,8 @@ from comparison import analytic, fields  # noqa: E402
 from xcheck import record as records  # noqa: E402
 
 SEVERITY = ("ok", "unstable", "failed", "interrupted")
-LABELS = {"sph": "SPH (LAMMPS)", "foam": "OpenFOAM", "analytic": "duct series"}
+LABELS = {"sph": "SPH (LAMMPS)", "foam": "OpenFOAM", "overset": "OpenFOAM overset (free)", "analytic": "duct series"}
+ROTATION_LABELS = {**LABELS, "foam": "OpenFOAM quasi-static"}
 
 
 def worst(statuses) -> str:
@@ -160,21 +161,22 @@ def write(scene, results: dict, run_dir: Path) -> dict:
 
 
 def write_rotation(scene, results: dict, run_dir: Path) -> dict:
-    """Periods and |dphi/dt|(phi) of both methods, aligned on the orientation angle, against
-    Jeffery and against each other (SPH's binned curve interpolated at OpenFOAM's angles)."""
+    """Periods and |dphi/dt|(phi) of each method, aligned on the orientation angle, against Jeffery
+    and against the quasi-static mesh reference (a free particle's binned curve interpolated at
+    the quasi-static angles)."""
     curves = {m: c for m, (_, c) in results.items() if c is not None}
     comparison = {}
-    tolerance = {"sph": scene["compare.sph_tolerance"], "foam": scene["compare.foam_tolerance"]}
     for method, curve in curves.items():
         comparison[f"{method}_vs_jeffery"] = {"period_s": curve["period_s"], "reference_s": scene.jeffery_period,
                                               "period": curve["period_s"] / scene.jeffery_period - 1}
-    if {"sph", "foam"} <= set(curves):
-        sph, foam = curves["sph"], curves["foam"]
-        at = np.interp(foam["phi"], sph["phi"], sph["rate"], period=np.pi)
-        comparison["sph_vs_foam"] = {
-            "period_s": sph["period_s"], "reference_s": foam["period_s"],
-            "period": sph["period_s"] / foam["period_s"] - 1,
-            "rate_l2": float(np.sqrt(np.mean((at - foam["rate"]) ** 2) / np.mean(foam["rate"] ** 2)))}
+    for method in ("sph", "overset"):
+        if {method, "foam"} <= set(curves):
+            free, foam = curves[method], curves["foam"]
+            at = np.interp(foam["phi"], free["phi"], free["rate"], period=np.pi)
+            comparison[f"{method}_vs_foam"] = {
+                "period_s": free["period_s"], "reference_s": foam["period_s"],
+                "period": free["period_s"] / foam["period_s"] - 1,
+                "rate_l2": float(np.sqrt(np.mean((at - foam["rate"]) ** 2) / np.mean(foam["rate"] ** 2)))}
     summary = {"command": "compare", "status": worst([r.status for r, _ in results.values()]),
                "scene": scene.summary(), "methods": {m: r.to_dict() for m, (r, _) in results.items()},
                "comparison": comparison}
@@ -182,10 +184,10 @@ def write_rotation(scene, results: dict, run_dir: Path) -> dict:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     fine = np.linspace(0, np.pi, 200)
     ax.plot(np.degrees(fine), np.abs(analytic.jeffery_rate(fine, lam, gamma)) / gamma, "k-", label="Jeffery")
-    for method, style in (("foam", "s-"), ("sph", "o")):
+    for method, style in (("foam", "s-"), ("sph", "o"), ("overset", "^")):
         if method in curves:
             c = curves[method]
-            ax.plot(np.degrees(c["phi"]), c["rate"] / gamma, style, ms=4, mfc="none", label=LABELS[method])
+            ax.plot(np.degrees(c["phi"]), c["rate"] / gamma, style, ms=4, mfc="none", label=ROTATION_LABELS[method])
     ax.set_xlabel("phi mod 180 [deg]")
     ax.set_ylabel("|dphi/dt| / shear rate")
     ax.grid(alpha=0.3)
@@ -200,9 +202,8 @@ def write_rotation(scene, results: dict, run_dir: Path) -> dict:
                           f"{c['period']:+.2%}", _pct(c.get("rate_l2"))]))
     runs = [_row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
     for method, (rec, _) in results.items():
-        size = (f"{rec.counts.get('atoms')} atoms, body {rec.counts.get('body_atoms')}" if method == "sph"
-                else f"{rec.counts.get('orientations')} orientations, up to {rec.counts.get('cells')} cells")
-        runs.append(_row([LABELS[method], rec.status, f"{rec.wall_time_s:.1f}", rec.ranks, size, rec.message]))
+        runs.append(_row([ROTATION_LABELS[method], rec.status, f"{rec.wall_time_s:.1f}", rec.ranks,
+                          _rotation_size(method, rec), rec.message]))
     (run_dir / "report.html").write_text(f"""<!doctype html><html><head><meta charset="utf-8">
 <title>xcheck {html.escape(scene.name)}</title><style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}
 table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}</style></head><body>
@@ -218,3 +219,12 @@ Status: <b>{summary['status']}</b>.</p>
     summary["files"] = {"report": "report.html", "plot": "rotation.png"}
     records.write_summary(run_dir, summary)
     return summary
+
+
+def _rotation_size(method: str, rec) -> str:
+    if method == "sph":
+        return f"{rec.counts.get('atoms')} atoms, body {rec.counts.get('body_atoms')}"
+    if method == "overset":
+        return (f"{rec.counts.get('cells')} cells ({rec.counts.get('component_cells')} in the component), "
+                f"{rec.counts.get('steps')} steps, density ratio {rec.diagnostics.get('density_ratio')}")
+    return f"{rec.counts.get('orientations')} orientations, up to {rec.counts.get('cells')} cells"

@@ -50,10 +50,12 @@ def turn_time(t: np.ndarray, phi: np.ndarray, turn: float) -> float | None:
     return float(t[i - 1] + (target - phi[i - 1]) * (t[i] - t[i - 1]) / (phi[i] - phi[i - 1]))
 
 
-def period(t: np.ndarray, phi: np.ndarray, half_orbits: int) -> float | None:
-    """Period from the time the axis takes to turn `half_orbits` x pi (by symmetry of the orbit)."""
-    done = turn_time(t, phi, half_orbits * np.pi)
-    return None if done is None else 2 * (done - t[0]) / half_orbits
+def period(t: np.ndarray, phi: np.ndarray, half_orbits: int, settle: float = 0.0) -> float | None:
+    """Period from the time the axis takes to turn `half_orbits` x pi (by symmetry of the orbit,
+    from any start), timed from when it has turned `settle` radians (a start-up left behind)."""
+    start = t[0] if settle <= 0 else turn_time(t, phi, settle)
+    done = turn_time(t, phi, settle + half_orbits * np.pi)
+    return None if done is None or start is None else 2 * (done - start) / half_orbits
 
 
 def rate_curve(phi: np.ndarray, rate: np.ndarray, bins: int = 36) -> tuple[np.ndarray, np.ndarray]:
@@ -92,16 +94,17 @@ def _against_jeffery(scene, measured: float | None, phi: np.ndarray, rate: np.nd
     return errors, diagnostics
 
 
-def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict, dict]:
+def judge(scene, rotation: dict, run_dir: Path, label: str) -> tuple[dict, dict, dict]:
     """A measured rotation against Jeffery; writes rotation.csv and rotation.png. Returns the
     errors, the diagnostics and the curve {"phi", "rate"} (|dphi/dt| at phi in [0, pi)).
 
-    `rotation` is a time series (SPH: t, phi, rate) or a table of torque-free rates at fixed
-    orientations (quasi-static OpenFOAM: phi, rate)."""
+    `rotation` is a time series (SPH, overset: t, phi, rate, and optionally the turn `settle` to
+    leave behind before timing) or a table of torque-free rates at
+    fixed orientations (quasi-static OpenFOAM: phi, rate); `label` names the method in the plot."""
     phi, rate = rotation["phi"], rotation["rate"]
     if "t" in rotation:
         t = rotation["t"]
-        measured = period(t, phi, scene["run.half_orbits"])
+        measured = period(t, phi, scene["run.half_orbits"], rotation.get("settle", 0.0))
         centres, curve = rate_curve(phi, rate)
         errors, diagnostics = _against_jeffery(scene, measured, centres, curve)
         diagnostics["turned_rad"] = float(phi[0] - phi[-1])
@@ -118,11 +121,11 @@ def judge(scene, rotation: dict, run_dir: Path) -> tuple[dict, dict, dict]:
         writer = csv.writer(f)
         writer.writerow(columns)
         writer.writerows(table)
-    _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured)
+    _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured, label)
     return errors, diagnostics, {"phi": centres, "rate": curve, "period_s": measured}
 
 
-def _plot(path: Path, scene, t, phi, centres, curve, measured) -> None:
+def _plot(path: Path, scene, t, phi, centres, curve, measured, label: str) -> None:
     """phi(t) against Jeffery (time series only) and |dphi/dt|(phi) against Jeffery."""
     import matplotlib
 
@@ -130,7 +133,6 @@ def _plot(path: Path, scene, t, phi, centres, curve, measured) -> None:
     import matplotlib.pyplot as plt
 
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
-    label = "SPH (LAMMPS)" if t is not None else "OpenFOAM quasi-static"
     fig, axes = plt.subplots(1, 2 if t is not None else 1, figsize=(10 if t is not None else 5.5, 3.8),
                              squeeze=False)
     axes = axes[0]

@@ -164,7 +164,7 @@ def test_stability_sweep_marks_each_run_by_its_symptom(tmp_path):
                  "--set", "stability.dt_factors=[1.0, 7.5]", "--set", "stability.sound_speed_factors=[10.0]",
                  "--set", "stability.decay_times=1.0"])
     assert code == 0
-    rows = {r["dt_factor"]: r for r in summary(out)["rows"]}
+    rows = {r["x"]: r for r in summary(out)["rows"]}
     assert rows[1.0]["status"] == "ok" and rows[1.0]["density_spread"] < 0.01
     assert rows[7.5]["status"] == "unstable" and "density spread" in rows[7.5]["symptom"]
     html = (out / "stability.html").read_text()
@@ -183,3 +183,33 @@ def test_quasi_static_sphere_turns_at_half_the_shear_rate(tmp_path):
     np.testing.assert_allclose(curve["rate"], scene["flow.shear_rate"] / 2, rtol=0.01)
     assert record.errors["period"] == pytest.approx(0, abs=0.01)       # Jeffery at lambda = 1: 4 pi / shear
     assert (tmp_path / "rotation.png").stat().st_size > 0
+
+
+def test_overset_component_that_would_reach_a_cyclic_patch_is_refused(capsys):
+    """Coarse background cells widen the automatic margin until the turning component would
+    cross the x-cyclic patches (where overset silently makes every cell a hole): refused first."""
+    code = main(["run", str(DUCT.parent / "jeffery_l2.toml"), "--method", "overset",
+                 "--set", "overset.cells_across=16"])
+    err = capsys.readouterr().err
+    assert code == 2 and "channel.length = 1.6e-05" in err and "cyclic patches xlo/xhi" in err
+    assert main(["run", str(DUCT), "--method", "overset"]) == 2
+    assert "not for flow.kind = 'duct'" in capsys.readouterr().err
+
+
+def test_overset_free_spheroid_turns_at_jeffery_rate(tmp_path):
+    """A tiny real overset run, 0.06 of an orbit: the free body's spin follows Jeffery's rate at
+    its orientation (with a component margin of 1.5 cells instead of 3 it turned at half of it)."""
+    from xcheck import scene as scenes
+
+    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", ["run.end_time=3e-5"])
+    record, _ = run_method(scene, "overset", tmp_path, 2)
+    assert record.status == "ok" and record.diagnostics["mesh_quality"]["mesh_ok"]
+    rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
+    t, phi, rate = rows.T
+    late = t > 10e-6
+    jeffery = np.abs(analytic.jeffery_rate(phi[late], scene.aspect_ratio, scene["flow.shear_rate"]))
+    assert np.mean(np.abs(rate[late])) / np.mean(jeffery) == pytest.approx(1, abs=0.12)
+    assert np.all(np.diff(phi) < 0)                               # it turns with the shear
+    folders = [tmp_path / "case", *(tmp_path / "case").glob("processor*")]
+    written = {p.name for folder in folders for p in folder.iterdir() if p.name[0].isdigit()}
+    assert written == {"0"}                                       # no field output unless asked

@@ -89,3 +89,14 @@ def test_rotation_report_aligns_both_methods_on_the_angle(tmp_path):
     assert c["sph_vs_foam"]["rate_l2"] == pytest.approx(0.1, rel=0.05)      # interpolated on foam's angles
     assert c["foam_vs_jeffery"]["period"] == pytest.approx(0)
     assert (tmp_path / "rotation.png").stat().st_size > 0 and "sph vs foam" in (tmp_path / "report.html").read_text()
+
+
+def test_two_level_grid_convergence_assumes_the_formal_order():
+    from comparison.bench import grid_convergence
+
+    lengths = [0.2, 0.4]
+    values = [10.0 + 3.0 * h**2 for h in lengths]         # second order, limit 10
+    gci = grid_convergence(lengths, values)
+    assert gci["levels"] == 2 and gci["extrapolated"] == pytest.approx(10.0)
+    # Roache: 3 |f2 - f1| / f1 / (r^2 - 1)
+    assert gci["gci"] == pytest.approx(3 * abs(values[1] - values[0]) / values[0] / 3)

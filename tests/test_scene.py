@@ -27,6 +27,10 @@ def errors_of(*overrides):
     ("outputs.write=['movie']", "outputs.write", "movie", "velocity_vtk"),
     ("run.steady_tolerance=0.5", "run.steady_tolerance", "0.5", "(0, 0.1]"),
     ("channel.width='wide'", "channel.width", "wide", "number"),
+    ("overset.relaxation=1.5", "overset.relaxation", "1.5", "(0, 1]"),
+    ("overset.step=0.5", "overset.step", "0.5", "(0, 0.1]"),
+    ("compare.methods=['foam', 'lbm']", "compare.methods", "lbm", "overset"),
+    ("compare.methods=['overset']", "compare.methods", "overset", "couette"),
 ])
 def test_bad_value_names_key_value_and_allowed(override, key, value, allowed):
     lines = errors_of(override)

@@ -1,6 +1,6 @@
 """`xcheck` command line: run one method, compare both, bench, calibrate SPH walls.
 
-    xcheck run SCENE.toml --method sph|foam [--set KEY=VALUE]... [--np N] [--out DIR]
+    xcheck run SCENE.toml --method sph|foam|overset [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
@@ -9,7 +9,8 @@
 
 Every command validates the scene before any engine starts and writes DIR/summary.json.
 A duct scene gives velocity fields against the duct series; a Couette scene (flow.kind =
-"couette", SPH only so far) gives a spheroid's rotation period against Jeffery's orbit.
+"couette") gives a spheroid's rotation period against Jeffery's orbit: SPH and overset OpenFOAM
+turn the particle freely, foam finds its torque-free rate at fixed orientations (quasi-static).
 Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
@@ -34,14 +35,23 @@ def say(text: str) -> None:
 
 
 ENGINES = {("sph", "duct"): "sph_case.case", ("sph", "couette"): "sph_case.case",
-           ("foam", "duct"): "foam_cases.case", ("foam", "couette"): "foam_cases.quasistatic"}
+           ("foam", "duct"): "foam_cases.case", ("foam", "couette"): "foam_cases.quasistatic",
+           ("overset", "couette"): "foam_cases.overset"}
 
 
 def check_engines(scene, methods) -> None:
-    """Inputs that only a method can judge (the SPH wall calibration range), before any engine starts."""
+    """Inputs that only a method can judge (the SPH wall calibration range, the overset component's
+    room), before any engine starts."""
+    for method in methods:
+        if (method, scene["flow.kind"]) not in ENGINES:
+            raise scenes.InputError(f"--method {method}: not for flow.kind = {scene['flow.kind']!r}, allowed: "
+                                    + ", ".join(m for m, kind in ENGINES if kind == scene["flow.kind"]))
     if "sph" in methods:
         from sph_case import case
         case.check(scene)
+    if "overset" in methods:
+        from foam_cases import overset
+        overset.check(scene)
 
 
 def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
@@ -100,7 +110,9 @@ def _run_rotation(scene, method: str, module, run_dir: Path, np_ranks: int):
     record, turning = module.run_couette(scene, run_dir, np_ranks, say=say)
     if turning is None:
         return record, None
-    record.errors, found, curve = rotation.judge(scene, turning, run_dir)
+    from comparison.report import ROTATION_LABELS
+
+    record.errors, found, curve = rotation.judge(scene, turning, run_dir, ROTATION_LABELS[method])
     record.diagnostics.update(found)
     record.files.update(rotation_csv="rotation.csv", rotation_plot="rotation.png")
     if found["period_s"]:
@@ -129,10 +141,11 @@ def cmd_compare(args) -> int:
     from comparison import report
 
     scene = _scene(args)
-    check_engines(scene, ["sph", "foam"])
+    methods = scene["compare.methods"]
+    check_engines(scene, methods)
     run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-compare")
     results = {}
-    for method in ("foam", "sph"):
+    for method in methods:
         results[method] = run_method(scene, method, run_dir / method, args.np)
         if results[method][0].status == "interrupted":
             break
@@ -157,8 +170,8 @@ def cmd_stability(args) -> int:
     from comparison import bench
 
     scene = _scene(args)
-    for _, _, level in bench.stability_levels(scene):
-        check_engines(level, ["sph"])
+    for method, _, _, level in bench.stability_levels(scene):
+        check_engines(level, [method])
     run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-stability")
     summary = bench.stability(scene, run_dir, args.np, run_method)
     say(f"stability: {run_dir / 'stability.html'}")
@@ -197,10 +210,13 @@ def parser() -> argparse.ArgumentParser:
         return p
 
     scene_command("run", cmd_run, "run one method").add_argument(
-        "--method", choices=("sph", "foam"), required=True)
+        "--method", choices=("sph", "foam", "overset"), required=True,
+        help="foam: steady solves (duct) or quasi-static torque-free rates (couette); overset: a freely "
+             "turning particle (couette)")
     scene_command("compare", cmd_compare, "run both methods and write the comparison report")
     scene_command("bench", cmd_bench, "error versus wall time at several resolutions of each method")
-    scene_command("stability", cmd_stability, "SPH stability sweep over time step and sound speed")
+    scene_command("stability", cmd_stability, "stability sweep: SPH time step and sound speed (and the "
+                  "overset coupling on a couette scene with overset in compare.methods)")
     cal = sub.add_parser("calibrate-walls", help="measure the SPH wall offset (writes sph_case/wall_offset.json)")
     cal.add_argument("--np", type=int, default=1)
     cal.add_argument("--out")

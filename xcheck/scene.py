@@ -109,6 +109,24 @@ SCHEMA: dict[str, Key] = {
     "foam.residual": _key("float", 1e-8, "steady when the Ux initial residual of a step is below this "
                           "(sets the number of implicit steps)", positive),
     "foam.max_steps": _key("int", 50, "limit on the implicit time steps", positive),
+    "overset.cells_across": _key("int", 32, "couette, overset: background cells across the gap",
+                                 (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
+    "overset.surface_level": _key("int", 2, "couette, overset: snappyHexMesh level at the particle in the "
+                                  "component (each level halves the background cell)", (lambda v: 0 <= v <= 5, "in 0..5")),
+    "overset.step": _key("float", 0.02, "couette, overset: time step x shear rate", (lambda v: 0 < v <= 0.1, "in (0, 0.1]")),
+    "overset.density_ratio": _key("float", 10.0, "couette, overset: particle / fluid density of the free body "
+                                  "(a neutrally buoyant body is unstable in the explicit coupling)", positive),
+    "overset.relaxation": _key("float", 0.3, "couette, overset: six-DoF accelerationRelaxation",
+                               (lambda v: 0 < v <= 1, "in (0, 1]")),
+    "overset.outer_correctors": _key("int", 3, "couette, overset: PIMPLE outer correctors per step "
+                                     "(the body moves in each)", (lambda v: v >= 1, ">= 1")),
+    "overset.settle_angle": _key("float", 20.0, "couette, overset: the period is timed from when the body has "
+                                 "turned this far [deg] (its start-up kick in the suddenly imposed shear left "
+                                 "behind)", (lambda v: 0 <= v < 180, "in [0, 180)")),
+    "overset.margin": _key("float", AUTO, "couette, overset: component box beyond the particle [m] "
+                           "(auto: 3 background cells; with 1.5 cells a lambda = 2 body turned at half Jeffery's rate)", positive),
+    "compare.methods": _key("strings", ["foam", "sph"], "methods `xcheck compare` and `xcheck bench` run, in "
+                            "order (couette scenes may add overset)", choices=("foam", "sph", "overset")),
     "compare.points_across": _key("int", 40, "common-grid points across the smaller side",
                                   (lambda v: v >= 5, ">= 5")),
     "compare.sph_tolerance": _key("float", 0.02, "pass mark: relative L2 error of SPH", fraction),
@@ -119,6 +137,10 @@ SCHEMA: dict[str, Key] = {
     "bench.foam_cells_across": _key("vector", [10, 20, 40], "bench: OpenFOAM cells across",
                                     (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
                                      f"at least three values >= {MIN_ACROSS}")),
+    "bench.foam_surface_levels": _key("vector", [1, 2, 3], "bench, couette: quasi-static surface levels",
+                                      (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
+    "bench.overset_surface_levels": _key("vector", [1, 2], "bench, couette: overset surface levels",
+                                         (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
     "stability.dt_factors": _key("vector", [0.5, 1.0, 2.0, 4.0, 8.0],
                                  "stability sweep: SPH time steps, as fractions of the stability limit",
                                  (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 10, "values in (0, 10]")),
@@ -127,6 +149,12 @@ SCHEMA: dict[str, Key] = {
                                           (lambda v: len(v) >= 1 and min(v) >= 1, "values >= 1")),
     "stability.decay_times": _key("float", 3.0, "stability sweep: simulated time of each run, in slowest "
                                   "viscous decay times", positive),
+    "stability.overset_relaxations": _key("vector", [0.3, 1.0], "stability sweep: overset accelerationRelaxation "
+                                          "values", (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 1, "values in (0, 1]")),
+    "stability.overset_density_ratios": _key("vector", [1.0, 3.0, 10.0], "stability sweep: overset particle / "
+                                             "fluid density ratios", (lambda v: len(v) >= 1 and min(v) > 0, "values > 0")),
+    "stability.overset_orbit_fraction": _key("float", 0.1, "stability sweep: simulated time of each overset run, "
+                                             "in Jeffery periods", (lambda v: 0 < v <= 1, "in (0, 1]")),
     "outputs.write": _key("strings", ["velocity_vtk"], "what a run writes besides summary.json",
                           choices=OUTPUTS),
 }
@@ -373,6 +401,8 @@ def _check_relations(scene: Scene, given: set[str]) -> list[str]:
         if errors:
             return errors
     else:
+        if "overset" in v["compare.methods"]:
+            errors.append(f"compare.methods = {v['compare.methods']!r}: overset is for flow.kind = 'couette' only")
         if "flow.shear_rate" in v:
             errors.append(f"flow.shear_rate = {v['flow.shear_rate']!r}: only for flow.kind = 'couette'")
         if ("flow.reynolds" in v) == ("flow.body_force" in v):
