@@ -80,6 +80,19 @@ def period_from_rates(phi: np.ndarray, rate: np.ndarray, harmonics: int = 3) -> 
     return float(4 * np.trapezoid(1 / fitted, fine))
 
 
+def aspect_ratio_from_rates(phi: np.ndarray, rate: np.ndarray) -> float:
+    """The lambda whose Jeffery rate curve has the measured fastest-to-slowest ratio: from a fit
+    |rate| = a0 + a1 cos 2 phi, lambda^2 = (a0 - a1) / (a0 + a1). Independent of the period (the
+    curve's shape, not its integral); NaN without a fit."""
+    good = np.isfinite(rate)
+    if good.sum() < 3:
+        return float("nan")
+    basis = np.column_stack([np.ones(good.sum()), np.cos(2 * phi[good])])
+    a0, a1 = np.linalg.lstsq(basis, np.abs(rate[good]), rcond=None)[0]
+    ratio = (a0 - a1) / (a0 + a1)
+    return float(np.sqrt(ratio)) if ratio > 0 else float("nan")
+
+
 def _against_jeffery(scene, measured: float | None, phi: np.ndarray, rate: np.ndarray) -> tuple[dict, dict]:
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
     reference = np.abs(analytic.jeffery_rate(phi, lam, gamma))
@@ -89,6 +102,7 @@ def _against_jeffery(scene, measured: float | None, phi: np.ndarray, rate: np.nd
                                        / np.mean(reference[good] ** 2)))}
     diagnostics = {"period_s": measured, "jeffery_period_s": scene.jeffery_period, "aspect_ratio_nominal": lam,
                    "aspect_ratio_from_period": analytic.jeffery_aspect_ratio(measured, gamma) if measured else None,
+                   "aspect_ratio_from_rates": aspect_ratio_from_rates(phi, rate),
                    "particle_reynolds": scene.reynolds,
                    "confinement": 2 * scene["particle.semi_axes"][0] / scene["channel.height"]}
     return errors, diagnostics

@@ -12,7 +12,8 @@ A neutrally buoyant body at low Re is the hard case for the explicit fluid-body 
 spin relaxes to the flow within tau ~ (rho_p / rho) Re_p / (15 shear rate), and both that
 viscous torque and the added-mass torque answer at once to the body's acceleration. xcheck
 therefore runs the overset body at `overset.density_ratio` (stated in the record, with its
-measured effect in the README) and relaxes the acceleration across the outer correctors.
+measured effect in the README) and relaxes the acceleration from step to step (v1912's
+overPimpleDyMFoam moves the body once per time step: the coupling is explicit).
 """
 from __future__ import annotations
 
@@ -212,6 +213,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
     turn = settle + scene["run.half_orbits"] * math.pi
     start = time.perf_counter()
     log = case_dir / "log.overPimpleDyMFoam"
+    solver, stopping = None, False
     try:
         quality = mesh(case_dir)
         record.counts = {"cells": quality["cells"], "component_cells": quality["component_cells"]}
@@ -227,7 +229,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
             command = [FOAM_MPIRUN, "-np", str(np_ranks), *command, "-parallel"]
         with open(log, "w") as out:
             solver = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=foam_env())
-        reported, stopping = 0.0, False
+        reported = 0.0
         while solver.poll() is None:
             time.sleep(2)
             t, phi, rate = read_motion(log)
@@ -265,14 +267,16 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
     except KeyboardInterrupt:
         record.status, record.message = "interrupted", "interrupted by the user; logs kept"
     finally:
-        if "solver" in locals() and solver.poll() is None:
+        if solver is not None and solver.poll() is None:
             solver.terminate()
             solver.wait()
     record.wall_time_s = time.perf_counter() - start
-    if record.status != "ok":
-        return record, None
     t, phi, rate = read_motion(log)
     record.counts["steps"] = len(t)
+    if record.status != "ok":
+        return record, None
+    if not stopping:
+        record.message = "run.end_time reached before the half orbits"
     late = rate[len(rate) // 2:]
     # white-noise estimate of the step-to-step scatter of the spin (second differences)
     record.diagnostics["spin_noise"] = float(np.sqrt(np.mean(np.diff(late, 2) ** 2) / 6) / gamma) if len(late) > 2 else None

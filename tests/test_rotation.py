@@ -100,3 +100,9 @@ def test_two_level_grid_convergence_assumes_the_formal_order():
     assert gci["levels"] == 2 and gci["extrapolated"] == pytest.approx(10.0)
     # Roache: 3 |f2 - f1| / f1 / (r^2 - 1)
     assert gci["gci"] == pytest.approx(3 * abs(values[1] - values[0]) / values[0] / 3)
+
+
+def test_aspect_ratio_from_the_rate_curve_shape():
+    phi = np.linspace(0, np.pi, 37)
+    rate = analytic.jeffery_rate(phi, 2.5, 1000.0)
+    assert rotation.aspect_ratio_from_rates(phi, rate) == pytest.approx(2.5, rel=1e-9)

@@ -119,7 +119,7 @@ SCHEMA: dict[str, Key] = {
     "overset.relaxation": _key("float", 0.3, "couette, overset: six-DoF accelerationRelaxation",
                                (lambda v: 0 < v <= 1, "in (0, 1]")),
     "overset.outer_correctors": _key("int", 3, "couette, overset: PIMPLE outer correctors per step "
-                                     "(the body moves in each)", (lambda v: v >= 1, ">= 1")),
+                                     "(they converge the fluid; v1912 moves the body once per step)", (lambda v: v >= 1, ">= 1")),
     "overset.settle_angle": _key("float", 20.0, "couette, overset: the period is timed from when the body has "
                                  "turned this far [deg] (its start-up kick in the suddenly imposed shear left "
                                  "behind)", (lambda v: 0 <= v < 180, "in [0, 180)")),
