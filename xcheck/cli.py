@@ -154,28 +154,28 @@ def cmd_compare(args) -> int:
     return max(EXIT[r.status] for r, _ in results.values()) if summary["status"] != "interrupted" else 130
 
 
+def _study(args, command: str, runs, study) -> int:
+    """bench and stability: every run's scene checked before any engine starts, then all run."""
+    scene = _scene(args)
+    for method, level in runs(scene):
+        check_engines(level, [method])
+    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-{command}")
+    summary = study(scene, run_dir, args.np, run_method)
+    say(f"{command}: {run_dir / f'{command}.html'}")
+    return EXIT[summary["status"]]
+
+
 def cmd_bench(args) -> int:
     from comparison import bench
 
-    scene = _scene(args)
-    for method, _, level, _ in bench.levels(scene):
-        check_engines(level, [method])
-    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-bench")
-    summary = bench.run(scene, run_dir, args.np, run_method)
-    say(f"bench: {run_dir / 'bench.html'}")
-    return EXIT[summary["status"]]
+    return _study(args, "bench", lambda scene: [(m, level) for m, _, level, _ in bench.levels(scene)], bench.run)
 
 
 def cmd_stability(args) -> int:
     from comparison import bench
 
-    scene = _scene(args)
-    for method, _, _, level in bench.stability_levels(scene):
-        check_engines(level, [method])
-    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-stability")
-    summary = bench.stability(scene, run_dir, args.np, run_method)
-    say(f"stability: {run_dir / 'stability.html'}")
-    return EXIT[summary["status"]]
+    return _study(args, "stability", lambda scene: [(m, level) for m, _, _, level in bench.stability_levels(scene)],
+                  bench.stability)
 
 
 def cmd_calibrate(args) -> int:
