@@ -33,10 +33,10 @@ def levels(scene) -> list[tuple[str, str, object, float]]:
                                    "sph.smoothing_length": scene.h * factor})
         out.append(("sph", f"dx{level.spacing * 1e6:.3g}um", level, level.spacing))
     if scene.couette:
-        for method, key in (("foam", "foam"), ("overset", "overset")):
-            cell = scene["channel.height"] / scene[f"{key}.cells_across"]
+        for method in ("foam", "overset"):
+            cell = scene["channel.height"] / scene[f"{method}.cells_across"]
             for surface in scene[f"bench.{method}_surface_levels"]:
-                level = scene.with_values({f"{key}.surface_level": int(surface)})
+                level = scene.with_values({f"{method}.surface_level": int(surface)})
                 out.append((method, f"level{int(surface)}", level, cell / 2 ** int(surface)))
     else:
         for cells in scene["bench.foam_cells_across"]:

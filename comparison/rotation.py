@@ -68,13 +68,18 @@ def rate_curve(phi: np.ndarray, rate: np.ndarray, bins: int = 36) -> tuple[np.nd
     return centres, means
 
 
+def _cosine_series(phi: np.ndarray, rate: np.ndarray, terms: int) -> np.ndarray:
+    """Least-squares coefficients of |rate| = sum_k a_k cos(2 k phi), k < terms."""
+    basis = np.column_stack([np.cos(2 * k * phi) for k in range(terms)])
+    return np.linalg.lstsq(basis, np.abs(rate), rcond=None)[0]
+
+
 def period_from_rates(phi: np.ndarray, rate: np.ndarray, harmonics: int = 3) -> float:
     """Period of a turn from |dphi/dt| at orientations in [0, pi/2] (the orbit's symmetry gives
     the rest): a cosine series in 2 phi through the rates, then T = 4 int_0^pi/2 dphi / |rate|.
     Jeffery's rate is exactly a0 + a1 cos 2 phi; the higher terms take up the confinement."""
     terms = min(harmonics, len(phi))
-    basis = np.column_stack([np.cos(2 * k * phi) for k in range(terms)])
-    coefficients = np.linalg.lstsq(basis, np.abs(rate), rcond=None)[0]
+    coefficients = _cosine_series(phi, rate, terms)
     fine = np.linspace(0, np.pi / 2, 2001)
     fitted = np.column_stack([np.cos(2 * k * fine) for k in range(terms)]) @ coefficients
     return float(4 * np.trapezoid(1 / fitted, fine))
@@ -87,8 +92,7 @@ def aspect_ratio_from_rates(phi: np.ndarray, rate: np.ndarray) -> float:
     good = np.isfinite(rate)
     if good.sum() < 3:
         return float("nan")
-    basis = np.column_stack([np.ones(good.sum()), np.cos(2 * phi[good])])
-    a0, a1 = np.linalg.lstsq(basis, np.abs(rate[good]), rcond=None)[0]
+    a0, a1 = _cosine_series(phi[good], rate[good], 2)
     ratio = (a0 - a1) / (a0 + a1)
     return float(np.sqrt(ratio)) if ratio > 0 else float("nan")
 

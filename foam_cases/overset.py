@@ -28,7 +28,7 @@ import numpy as np
 from foamlib import FoamFieldFile, FoamFile
 
 from foam_cases.case import FOAM_MPIRUN, fatal_line, foam_env, run_utility
-from foam_cases.quasistatic import TEMPLATE as COUETTE, FoamFailure, _stage
+from foam_cases.quasistatic import TEMPLATE as COUETTE, FoamFailure, stage
 from meshes import spheroid
 from xcheck import units
 from xcheck.record import RunRecord
@@ -154,14 +154,14 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
 def mesh(case_dir: Path) -> dict:
     """Background and component meshes, merged, scaled to metres, zoned; checkMesh figures."""
     component = case_dir / "particle"
-    _stage(["blockMesh"], case_dir, "log.blockMesh")
-    _stage(["blockMesh"], component, "log.blockMesh")
-    _stage(["snappyHexMesh", "-overwrite"], component, "log.snappyHexMesh")
-    _stage(["mergeMeshes", str(case_dir), str(component), "-overwrite"], case_dir, "log.mergeMeshes")
-    _stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
-    _stage(["topoSet"], case_dir, "log.topoSet")
-    _stage(["setFields"], case_dir, "log.setFields")
-    _stage(["checkMesh"], case_dir, "log.checkMesh")
+    stage(["blockMesh"], case_dir, "log.blockMesh")
+    stage(["blockMesh"], component, "log.blockMesh")
+    stage(["snappyHexMesh", "-overwrite"], component, "log.snappyHexMesh")
+    stage(["mergeMeshes", str(case_dir), str(component), "-overwrite"], case_dir, "log.mergeMeshes")
+    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
+    stage(["topoSet"], case_dir, "log.topoSet")
+    stage(["setFields"], case_dir, "log.setFields")
+    stage(["checkMesh"], case_dir, "log.checkMesh")
     text = (case_dir / "log.checkMesh").read_text()
     cells = re.search(r"cells:\s+(\d+)", text)
     component_cells = re.findall(r"cellSet component now size (\d+)", (case_dir / "log.topoSet").read_text())
@@ -174,7 +174,7 @@ def mesh(case_dir: Path) -> dict:
 def start_in_couette_flow(scene, case_dir: Path) -> None:
     """Start from the plates' linear profile (the viscous start-up across the gap takes H^2 / nu,
     longer than a half orbit), so the body feels the shear from the first step."""
-    _stage(["postProcess", "-func", "writeCellCentres", "-time", "0"], case_dir, "log.writeCellCentres")
+    stage(["postProcess", "-func", "writeCellCentres", "-time", "0"], case_dir, "log.writeCellCentres")
     z = np.asarray(FoamFieldFile(case_dir / "0/C").internal_field)[:, 2]
     for name in ("C", "Cx", "Cy", "Cz"):
         (case_dir / "0" / name).unlink(missing_ok=True)     # not fields of the solve
@@ -220,7 +220,7 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
         record.diagnostics["mesh_quality"] = quality
         start_in_couette_flow(scene, case_dir)
         if np_ranks > 1:
-            _stage(["decomposePar", "-force"], case_dir, "log.decomposePar")
+            stage(["decomposePar", "-force"], case_dir, "log.decomposePar")
         say(f"overset: {quality['cells']} cells ({quality['component_cells']} in the particle component), "
             f"dt = {plan['dt_s']:.3g} s ({scene['overset.step']:g} / shear rate), density ratio "
             f"{plan['density_ratio']:g}, {np_ranks} rank(s), case {case_dir}")
@@ -253,8 +253,8 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
                     f"{np.degrees(turn):.0f} deg, {time.perf_counter() - start:.0f} s")
         if record.status == "ok" and solver.returncode == 0 and "foam_vtk" in scene["outputs.write"]:
             if np_ranks > 1:
-                _stage(["reconstructPar"], case_dir, "log.reconstructPar")
-            _stage(["foamToVTK"], case_dir, "log.foamToVTK")
+                stage(["reconstructPar"], case_dir, "log.reconstructPar")
+            stage(["foamToVTK"], case_dir, "log.foamToVTK")
             record.files["foam_vtk"] = "case/VTK"
         if record.status == "ok" and solver.returncode != 0:
             if "sigFpe" in log.read_text(errors="replace"):

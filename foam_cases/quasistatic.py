@@ -63,17 +63,18 @@ def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
     decompose["coeffs", "n"] = [np_ranks, 1, 1]
 
 
-def _stage(args, case_dir: Path, log: str, ranks: int = 1) -> None:
+def stage(args, case_dir: Path, log: str, ranks: int = 1) -> None:
+    """One OpenFOAM utility or solver run; a non-zero exit raises FoamFailure with its fatal line."""
     if run_utility(args, case_dir, log, ranks) != 0:
         raise FoamFailure(f"{args[0]} failed: {fatal_line(case_dir / log)}")
 
 
 def mesh(case_dir: Path) -> dict:
     """blockMesh, snappyHexMesh, scale to metres, checkMesh; returns the quality figures."""
-    _stage(["blockMesh"], case_dir, "log.blockMesh")
-    _stage(["snappyHexMesh", "-overwrite"], case_dir, "log.snappyHexMesh")
-    _stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
-    _stage(["checkMesh"], case_dir, "log.checkMesh")
+    stage(["blockMesh"], case_dir, "log.blockMesh")
+    stage(["snappyHexMesh", "-overwrite"], case_dir, "log.snappyHexMesh")
+    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
+    stage(["checkMesh"], case_dir, "log.checkMesh")
     text = (case_dir / "log.checkMesh").read_text()
 
     def number(pattern):
@@ -87,7 +88,7 @@ def mesh(case_dir: Path) -> dict:
 
 def face_centres(case_dir: Path, patch: str = "particle") -> np.ndarray:
     """Face centres of a patch [m] (postProcess writeCellCentres at time 0)."""
-    _stage(["postProcess", "-func", "writeCellCentres", "-time", "0"], case_dir, "log.writeCellCentres")
+    stage(["postProcess", "-func", "writeCellCentres", "-time", "0"], case_dir, "log.writeCellCentres")
     centres = FoamFieldFile(case_dir / "0/C")["boundaryField", patch, "value"]
     for name in ("C", "Cx", "Cy", "Cz"):
         (case_dir / "0" / name).unlink(missing_ok=True)     # not fields of the solve
@@ -131,8 +132,8 @@ def torque(case_dir: Path, plate_speed: float, wall_velocity: np.ndarray, np_ran
     velocity["boundaryField", "top", "value"] = [plate_speed, 0.0, 0.0]
     velocity["boundaryField", "particle"] = {"type": "fixedValue", "value": wall_velocity}
     if np_ranks > 1:
-        _stage(["decomposePar", "-force"], case_dir, f"log.decomposePar.{tag}")
-    _stage(["simpleFoam"], case_dir, f"log.simpleFoam.{tag}", np_ranks)
+        stage(["decomposePar", "-force"], case_dir, f"log.decomposePar.{tag}")
+    stage(["simpleFoam"], case_dir, f"log.simpleFoam.{tag}", np_ranks)
     rows = [m for m in map(MOMENT.match, (case_dir / "postProcessing/forces/0/moment.dat").read_text().splitlines())
             if m]
     log = (case_dir / f"log.simpleFoam.{tag}").read_text()

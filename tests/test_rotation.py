@@ -41,6 +41,15 @@ def test_period_from_half_an_orbit_of_a_jeffery_signal():
     assert analytic.jeffery_period(5, 250) == pytest.approx(0.1307, abs=1e-4)
 
 
+def test_period_timed_after_a_settle_angle_leaves_a_start_up_kick_behind():
+    lam, gamma = 2.0, 100.0
+    t, phi = jeffery_signal(lam, gamma, 0.7)
+    kicked = phi - np.radians(8) * (1 - np.exp(-t / (0.01 * t[-1])))     # an 8-degree lead early on
+    exact = analytic.jeffery_period(lam, gamma)
+    assert rotation.period(t, kicked, 1) < 0.97 * exact
+    assert rotation.period(t, kicked, 1, settle=np.radians(20)) == pytest.approx(exact, rel=1e-3)
+
+
 def test_period_not_reached_is_none():
     t, phi = jeffery_signal(2.0, 100.0, 0.3)
     assert rotation.period(t, phi, 1) is None
