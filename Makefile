@@ -1,6 +1,7 @@
 # xcheck: `make demo` and `make test` install what is missing, then run.
 #   make demo                      paired SPH + OpenFOAM duct case and its report
-#   make test                      the test suite
+#   make test                      the test suite (fast tier, then the engine tier)
+#   make test-fast                 the fast tier only: no engine runs (under 30 s)
 #   make compare SCENE=... [SET="key=value ..."] [NP=2]
 #   make run SCENE=... METHOD=sph|foam [SET=...] [NP=2]
 #   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
@@ -18,7 +19,7 @@ SETS   := $(foreach s,$(SET),--set $(s))
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup openfoam demo test compare run bench stability calibrate clean
+.PHONY: setup openfoam demo test test-fast compare run bench stability calibrate clean
 
 setup: $(STAMP) openfoam
 
@@ -39,6 +40,9 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -ra --durations=10
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -ra -m "not engine"
 
 compare: setup
 	$(BIN)/xcheck compare $(SCENE) $(SETS) --np $(NP)

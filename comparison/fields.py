@@ -21,7 +21,7 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
-from comparison import analytic
+from core import analytic
 
 
 MIN_LAYERS = 4          # particle layers along each direction for a quadratic particle fit
@@ -158,3 +158,12 @@ def write_vtk(path, grid: Grid, fields: dict[str, np.ndarray]) -> None:
     for name, values in fields.items():
         mesh.point_data[name] = np.asarray(values)[None, :, :].ravel(order="F")
     mesh.save(str(path))
+
+
+def plane_poiseuille_fit(z: np.ndarray, u: np.ndarray, gap: float, body_force: float, nu: float) -> dict:
+    """Effective half-gap and viscosity of plates at z = 0 and gap from a parabola through the
+    velocities: u = c0 + c2 (z - gap/2)^2, half-gap sqrt(-c0/c2), viscosity -g / (2 c2)."""
+    zc = z - gap / 2
+    c0, c2 = np.linalg.lstsq(np.column_stack([np.ones_like(zc), zc**2]), u, rcond=None)[0]
+    half_gap = float(np.sqrt(-c0 / c2))
+    return {"offset_m": half_gap - gap / 2, "viscosity_ratio": float(-body_force / (2 * c2) / nu)}

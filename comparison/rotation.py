@@ -1,9 +1,8 @@
-"""Rotation of a spheroid: orientation from a body quaternion, period detection, omega(phi),
-and the judgement of a measured rotation against Jeffery's orbit.
+"""Rotation of a spheroid: period detection, omega(phi), and the judgement of a measured
+rotation against Jeffery's orbit.
 
 phi is the angle of the major axis from the flow direction x in the flow-gradient plane x-z
-(atan2(e_z, e_x)); the axis has no head, so phi is unwrapped modulo pi. In u = shear_rate z
-the axis turns from +x towards -z: phi decreases, and a half orbit is a turn of pi.
+(core.orientation); in u = shear_rate z it decreases, and a half orbit is a turn of pi.
 """
 from __future__ import annotations
 
@@ -12,32 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comparison import analytic
-
-
-def quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """Body-to-space rotation matrices (N, 3, 3) from quaternions (N, 4) as (w, i, j, k)."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
-
-
-def major_axis(q: np.ndarray, inertia) -> np.ndarray:
-    """Unit major axis in space (N, 3): the principal body axis of smallest moment of inertia.
-    (The roll of the quaternion about that axis is arbitrary for a spheroid and drops out.)"""
-    return quaternion_matrices(q)[:, :, int(np.argmin(inertia))]
-
-
-def flow_gradient_angle(axes: np.ndarray) -> np.ndarray:
-    """Unwrapped phi(t) of headless axes (N, 3), starting in (-pi/2, pi/2]."""
-    phi = np.arctan2(axes[:, 2], axes[:, 0])
-    phi = np.unwrap(2 * phi) / 2
-    return phi - np.pi * np.round(phi[0] / np.pi)
+from core import analytic
 
 
 def turn_time(t: np.ndarray, phi: np.ndarray, turn: float) -> float | None:
@@ -108,7 +82,7 @@ def _against_jeffery(scene, measured: float | None, phi: np.ndarray, rate: np.nd
                    "aspect_ratio_from_period": analytic.jeffery_aspect_ratio(measured, gamma) if measured else None,
                    "aspect_ratio_from_rates": aspect_ratio_from_rates(phi, rate),
                    "particle_reynolds": scene.reynolds,
-                   "confinement": 2 * scene["particle.semi_axes"][0] / scene["channel.height"]}
+                   "confinement": scene.confinement}
     return errors, diagnostics
 
 
@@ -140,16 +114,14 @@ def judge(scene, rotation: dict, run_dir: Path, label: str) -> tuple[dict, dict,
         writer.writerow(columns)
         writer.writerows(table)
     _plot(run_dir / "rotation.png", scene, t, phi, centres, curve, measured, label)
-    return errors, diagnostics, {"phi": centres, "rate": curve, "period_s": measured}
+    return errors, diagnostics, {"phi": centres, "rate": curve, "period_s": measured, "free": t is not None}
 
 
 def _plot(path: Path, scene, t, phi, centres, curve, measured, label: str) -> None:
     """phi(t) against Jeffery (time series only) and |dphi/dt|(phi) against Jeffery."""
-    import matplotlib
+    from comparison.report import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     gamma, lam = scene["flow.shear_rate"], scene.aspect_ratio
     fig, axes = plt.subplots(1, 2 if t is not None else 1, figsize=(10 if t is not None else 5.5, 3.8),
                              squeeze=False)
@@ -173,7 +145,7 @@ def _plot(path: Path, scene, t, phi, centres, curve, measured, label: str) -> No
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.suptitle(f"{scene.name}: lambda = {lam:g}, 2a/H = {2 * scene['particle.semi_axes'][0] / scene['channel.height']:.3g}, "
+    fig.suptitle(f"{scene.name}: lambda = {lam:g}, 2a/H = {scene.confinement:.3g}, "
                  f"Re_p = {scene.reynolds:.3g}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -1,37 +1,37 @@
-"""OpenFOAM path: scene -> case (template `duct/` edited with foamlib) -> blockMesh -> pimpleFoam
-(serial, or decomposePar + MPI) -> cell-centre samples of the steady velocity.
+"""OpenFOAM engine `foam`: steady mesh solves.
 
-Debian's OpenFOAM v1912 needs WM_PROJECT_DIR set (its etc/bashrc is broken) and OpenMPI's
-root permission variables; `foam_env()` supplies both, so nothing is set up by hand.
+Observable "field": the duct (template `duct/` edited with foamlib) -> blockMesh -> pimpleFoam
+(serial, or decomposePar + MPI) -> cell-centre samples of the steady velocity.
+Observable "rotation": the quasi-static torque-free rates of a fixed spheroid (quasistatic.py).
 """
 from __future__ import annotations
 
 import math
-import os
 import re
-import shutil
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 from foamlib import FoamCase, FoamFile
 
-from xcheck import units
-from xcheck.record import RunRecord
+from core import units
+from core.engine import Engine
+from core.record import RunRecord, Unstable, outcome
+from core.scene import MIN_ACROSS, SceneError, key, positive
+from foam_cases import quasistatic
+from foam_cases.openfoam import clone, decompose, stage
 
 TEMPLATE = Path(__file__).with_name("duct")
 STEP_IN_DECAYS = 100.0          # implicit step length in slowest decay times
-FOAM_MPIRUN = "/usr/bin/mpirun"  # OpenMPI, which Debian's OpenFOAM is built against
 RESIDUAL = re.compile(r"Solving for Ux, Initial residual = ([-+0-9.eE]+)")
 
 
-def foam_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("WM_PROJECT_DIR", "/usr/share/openfoam")
-    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1")
-    return env
+def cells(scene) -> tuple[int, int]:
+    """Cells along y and z: foam.cells_across on the smaller side, same size on the other."""
+    across = scene["foam.cells_across"]
+    w, hgt = scene["channel.width"], scene["channel.height"]
+    small = min(w, hgt)
+    return max(across, round(across * w / small)), max(across, round(across * hgt / small))
 
 
 def step_plan(scene) -> tuple[float, int]:
@@ -42,9 +42,9 @@ def step_plan(scene) -> tuple[float, int]:
 
 
 def write_case(scene, case_dir: Path, np_ranks: int) -> tuple[int, int]:
-    """Copy the template into case_dir and set every scene-dependent entry."""
-    shutil.copytree(TEMPLATE, case_dir)
-    ny, nz = scene.foam_cells()
+    """Clone the template into case_dir and set every scene-dependent entry."""
+    clone(TEMPLATE, case_dir)
+    ny, nz = cells(scene)
     um = units.LENGTH
     mesh = FoamFile(case_dir / "system/blockMeshDict")
     mesh["L"] = scene["channel.height"] / nz * um          # one cube-ish cell along x
@@ -59,75 +59,89 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> tuple[int, int]:
     FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
     FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
         [[scene.body_force, 0.0, 0.0], 0.0]
-    decompose = FoamFile(case_dir / "system/decomposeParDict")
-    decompose["numberOfSubdomains"] = np_ranks
-    decompose["coeffs", "n"] = [1, np_ranks, 1]
+    decompose(case_dir, np_ranks, [1, np_ranks, 1])
     return ny, nz
 
 
-def run_utility(args: list[str], case_dir: Path, log_name: str, np_ranks: int = 1) -> int:
-    command = ([FOAM_MPIRUN, "-np", str(np_ranks)] + args + ["-parallel"]) if np_ranks > 1 else args
-    with open(case_dir / log_name, "w") as log:
-        return subprocess.call(command + ["-case", str(case_dir)], stdout=log, stderr=subprocess.STDOUT,
-                               env=foam_env())
+def residuals(text: str) -> list[float]:
+    return [float(r) for r in RESIDUAL.findall(text)]
 
 
-def fatal_line(log: Path) -> str:
-    text = log.read_text(errors="replace") if log.exists() else ""
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
-    for i, line in enumerate(lines):
-        if "FOAM FATAL" in line:
-            return " ".join(lines[i:i + 3])
-    return lines[-1] if lines else "no output"
-
-
-def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """Mesh and solve the duct in run_dir/case; return (RunRecord, samples)."""
+def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """Mesh and solve the duct in run_dir/case; (RunRecord, cell-centre samples or None)."""
     case_dir = run_dir / "case"
     ny, nz = write_case(scene, case_dir, np_ranks)
     dt, steps = step_plan(scene)
     record = RunRecord(method="foam", ranks=np_ranks, counts={"cells": ny * nz, "cells_y": ny, "cells_z": nz},
                        files={"case": "case"})
     say(f"foam: {ny} x {nz} cells, {steps} implicit steps of {dt:.3g} s, {np_ranks} rank(s), case {case_dir}")
-    stages = [(["blockMesh"], "log.blockMesh", 1)]
+    stages = [(["blockMesh"], 1)]
     if np_ranks > 1:
-        stages.append((["decomposePar", "-force"], "log.decomposePar", 1))
-    stages.append((["pimpleFoam"], "log.pimpleFoam", np_ranks))
+        stages.append((["decomposePar", "-force"], 1))
+    stages.append((["pimpleFoam"], np_ranks))
     if np_ranks > 1:
-        stages.append((["reconstructPar", "-latestTime"], "log.reconstructPar", 1))
-    stages.append((["postProcess", "-func", "writeCellCentres", "-latestTime"], "log.postProcess", 1))
+        stages.append((["reconstructPar", "-latestTime"], 1))
+    stages.append((["postProcess", "-func", "writeCellCentres", "-latestTime"], 1))
     if "foam_vtk" in scene["outputs.write"]:
-        stages.append((["foamToVTK", "-latestTime"], "log.foamToVTK", 1))
+        stages.append((["foamToVTK", "-latestTime"], 1))
         record.files["foam_vtk"] = "case/VTK"
-    start = time.perf_counter()
-    try:
-        for args, log_name, ranks in stages:
-            t0 = time.perf_counter()
-            rc = run_utility(args, case_dir, log_name, ranks)
-            record.diagnostics[f"{args[0]}_wall_time_s"] = time.perf_counter() - t0
-            if rc != 0:
-                record.status = "failed"
-                record.message = f"{args[0]} failed: {fatal_line(case_dir / log_name)}"
-                break
+    samples = None
+    with outcome(record):
+        for args, ranks in stages:
+            start = time.perf_counter()
+            try:
+                stage(args, case_dir, np_ranks=ranks)
+            finally:
+                record.diagnostics[f"{args[0]}_wall_time_s"] = time.perf_counter() - start
             if args[0] == "pimpleFoam":
-                residuals = [float(r) for r in RESIDUAL.findall((case_dir / log_name).read_text())]
-                say(f"foam: {len(residuals)} steps, Ux initial residual {residuals[0]:.2e} -> {residuals[-1]:.2e}")
-                record.diagnostics.update({"steps": len(residuals), "final_residual": residuals[-1],
-                                           "steady": residuals[-1] <= scene["foam.residual"]})
-                if not all(math.isfinite(r) for r in residuals):
-                    record.status, record.message = "unstable", "NaN residual: divergence detected"
-                    break
-    except KeyboardInterrupt:
-        record.status, record.message = "interrupted", "interrupted by the user; logs kept"
-    record.wall_time_s = time.perf_counter() - start
-    if record.status != "ok":
-        return record, None
-    if not record.diagnostics["steady"]:
-        record.message = f"Ux residual {record.diagnostics['final_residual']:.2e} above foam.residual"
-    latest = FoamCase(case_dir)[-1]
-    centres = np.asarray(latest["C"].internal_field)
-    velocity = np.asarray(latest["U"].internal_field)
-    if not np.all(np.isfinite(velocity)):
-        record.status, record.message = "unstable", "NaN in the velocity field"
-        return record, None
-    return record, {"points": centres[:, 1:3], "u": velocity[:, 0]}
+                found = residuals((case_dir / "log.pimpleFoam").read_text())
+                say(f"foam: {len(found)} steps, Ux initial residual {found[0]:.2e} -> {found[-1]:.2e}")
+                record.diagnostics.update({"steps": len(found), "final_residual": found[-1],
+                                           "steady": found[-1] <= scene["foam.residual"]})
+                if not all(math.isfinite(r) for r in found):
+                    raise Unstable("NaN residual: divergence detected")
+        if not record.diagnostics["steady"]:
+            record.message = f"Ux residual {record.diagnostics['final_residual']:.2e} above foam.residual"
+        latest = FoamCase(case_dir)[-1]
+        centres = np.asarray(latest["C"].internal_field)
+        velocity = np.asarray(latest["U"].internal_field)
+        if not np.all(np.isfinite(velocity)):
+            raise Unstable("NaN in the velocity field")
+        samples = {"samples": "cells", "points": centres[:, 1:3], "u": velocity[:, 0]}
+    return record, samples
+
+
+class Foam(Engine, method="foam"):
+    labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static"}
+    keys = {
+        "foam.cells_across": key("int", 20, "cells across the smaller channel side (couette: background cells "
+                                 "across the gap)", (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
+        "foam.orientations": key("int", 7, "couette: orientations in [0, 90] deg of the quasi-static solves",
+                                 (lambda v: v >= 3, ">= 3")),
+        "foam.surface_level": key("int", 3, "couette: snappyHexMesh refinement level at the particle (each level "
+                                  "halves the background cell)", (lambda v: 0 <= v <= 6, "in 0..6")),
+        "foam.residual": key("float", 1e-8, "steady when the Ux initial residual of a step is below this (sets the "
+                             "number of implicit steps)", positive),
+        "foam.max_steps": key("int", 50, "limit on the implicit time steps", positive),
+        "bench.foam_cells_across": key("vector", [10, 20, 40], "bench, duct: OpenFOAM cells across",
+                                       (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
+                                        f"at least three values >= {MIN_ACROSS}")),
+        "bench.foam_surface_levels": key("vector", [1, 2, 3], "bench, couette: quasi-static surface levels",
+                                         (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
+    }
+
+    def check(self, scene) -> None:
+        if scene.observable == "field" and min(cells(scene)) < MIN_ACROSS:
+            raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
+
+    def run(self, scene, run_dir, np_ranks=1, say=print):
+        runner = {"field": run_field, "rotation": quasistatic.run_rotation}[scene.observable]
+        return runner(scene, run_dir, np_ranks, say)
+
+    def bench_levels(self, scene):
+        if scene.observable == "field":
+            small = min(scene["channel.width"], scene["channel.height"])
+            return [(f"n{int(n)}", {"foam.cells_across": int(n)}, small / n) for n in scene["bench.foam_cells_across"]]
+        cell = scene["channel.height"] / scene["foam.cells_across"]
+        return [(f"level{int(n)}", {"foam.surface_level": int(n)}, cell / 2 ** int(n))
+                for n in scene["bench.foam_surface_levels"]]

@@ -13,26 +13,28 @@ spin relaxes to the flow within tau ~ (rho_p / rho) Re_p / (15 shear rate), and 
 viscous torque and the added-mass torque answer at once to the body's acceleration. xcheck
 therefore runs the overset body at `overset.density_ratio` (stated in the record, with its
 measured effect in the README) and relaxes the acceleration from step to step (v1912's
-overPimpleDyMFoam moves the body once per time step: the coupling is explicit).
+overPimpleDyMFoam moves the body once per time step: the coupling is explicit). The scene's
+particle.density is the physical quantity; `overset.min_density_ratio` is this solver's floor
+under it (a numerical stand-in, stated in every record).
 """
 from __future__ import annotations
 
 import math
 import re
 import shutil
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 from foamlib import FoamFieldFile, FoamFile
 
-from foam_cases.case import FOAM_MPIRUN, fatal_line, foam_env, run_utility
-from foam_cases.quasistatic import TEMPLATE as COUETTE, FoamFailure, stage
+from core import units
+from core.engine import Engine
+from core.record import Failed, RunRecord, Unstable, outcome
+from core.scene import AUTO, MIN_ACROSS, InputError, key, positive
+from foam_cases.openfoam import clone, decompose, mesh_figures, stage
+from foam_cases.quasistatic import TEMPLATE as COUETTE
 from meshes import spheroid
-from xcheck import units
-from xcheck.record import RunRecord
-from xcheck.scene import InputError
 
 TEMPLATE = Path(__file__).with_name("overset")
 SHARED = ["constant/transportProperties", "constant/turbulenceProperties", "system/blockMeshDict",
@@ -42,6 +44,7 @@ TIME = re.compile(r"^Time = ([-+0-9.eE]+)$", re.M)
 ORIENTATION = re.compile(r"^\s*Orientation: \(([^)]*)\)", re.M)
 SPIN = re.compile(r"^\s*Angular velocity: \(([^)]*)\)", re.M)
 MARGIN_CELLS = 3           # component cells beyond the particle: overlap for a two-way overset coupling
+SPIN_LIMIT = 10             # a body spinning faster than this x the shear rate has diverged
 CLEARANCE_CELLS = 1         # background cells kept between the swept component and any boundary
 
 
@@ -49,16 +52,22 @@ def component_box(scene) -> tuple[np.ndarray, float]:
     """Half-extents [m] of the component box (major axis along x at phi = 0) and the radius its
     corners sweep in the x-z plane as it turns about y."""
     a, b, _ = scene["particle.semi_axes"]
-    margin = scene["overset.margin"] if scene["overset.margin"] != "auto" else MARGIN_CELLS * background_cell(scene)
+    margin = scene["overset.margin"] if scene["overset.margin"] != AUTO else MARGIN_CELLS * background_cell(scene)
     half = np.array([a + margin, b + margin, b + margin])
     return half, float(math.hypot(half[0], half[2]))
+
+
+def body_density(scene) -> float:
+    """The scene's particle density (auto: the fluid's), raised to the solver's floor."""
+    given = scene["particle.density"] if scene["particle.density"] != AUTO else scene["fluid.density"]
+    return max(given, scene["overset.min_density_ratio"] * scene["fluid.density"])
 
 
 def background_cell(scene) -> float:
     return scene["channel.height"] / scene["overset.cells_across"]
 
 
-def check(scene) -> None:
+def check_room(scene) -> None:
     """Refuse, before any engine starts, a component that would reach a cyclic patch or a plate:
     overset silently turns every cell of a component that crosses a cyclic patch into a hole."""
     axis = np.asarray(scene["particle.axis"], float)
@@ -71,15 +80,15 @@ def check(scene) -> None:
     sizes = {"x": scene["channel.length"], "y": scene["channel.width"], "z": scene["channel.height"]}
     reach = {"x": swept, "y": half[1], "z": swept}
     patch = {"x": "the cyclic patches xlo/xhi", "y": "the cyclic patches ylo/yhi", "z": "the plates"}
-    key = {"x": "channel.length", "y": "channel.width", "z": "channel.height"}
+    name = {"x": "channel.length", "y": "channel.width", "z": "channel.height"}
     for i, axis in enumerate("xyz"):
         gap = min(centre[i], sizes[axis] - centre[i]) - reach[axis]
         if gap < room:
             need = 2 * (reach[axis] + room)
-            raise InputError(f"{key[axis]} = {sizes[axis]!r}: the overset component (reaching "
+            raise InputError(f"{name[axis]} = {sizes[axis]!r}: the overset component (reaching "
                              f"{reach[axis] * 1e6:.3g} um along {axis} from the particle centre, as it turns) "
                              f"comes within {CLEARANCE_CELLS} background cell of {patch[axis]}; allowed: a "
-                             f"centred particle needs {key[axis]} >= {need:.3g} (or a finer overset.cells_across, "
+                             f"centred particle needs {name[axis]} >= {need:.3g} (or a finer overset.cells_across, "
                              "which narrows the automatic overset.margin)")
 
 
@@ -91,7 +100,7 @@ def _copy(names, source: Path, target: Path) -> None:
 
 def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
     """The background case in case_dir and the component mesh case in case_dir/particle."""
-    shutil.copytree(TEMPLATE, case_dir)
+    clone(TEMPLATE, case_dir)
     _copy(SHARED, COUETTE, case_dir)
     component = case_dir / "particle"
     _copy(COMPONENT_SHARED, COUETTE, component)
@@ -117,12 +126,12 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
                        spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um, [1.0, 0.0, 0.0]))
 
     gamma = scene["flow.shear_rate"]
-    u_plate = scene.u_max
+    u_plate = scene.wall_speed
     velocity = FoamFile(case_dir / "0/U")
     velocity["boundaryField", "bottom", "value"] = [-u_plate, 0.0, 0.0]
     velocity["boundaryField", "top", "value"] = [u_plate, 0.0, 0.0]
     a, b, _ = scene["particle.semi_axes"]
-    density = scene["overset.density_ratio"] * scene["fluid.density"]
+    density = body_density(scene)
     mass = density * 4 / 3 * math.pi * a * b * b
     motion = FoamFile(case_dir / "constant/dynamicMeshDict")
     coeffs = "sixDoFRigidBodyMotionCoeffs"
@@ -144,31 +153,25 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
     steps = math.ceil(scene.end_time / dt)
     control["writeInterval"] = max(1, steps // 10) if "foam_vtk" in scene["outputs.write"] else 10 * steps
     FoamFile(case_dir / "system/fvSolution")["PIMPLE", "nOuterCorrectors"] = scene["overset.outer_correctors"]
-    decompose = FoamFile(case_dir / "system/decomposeParDict")
-    decompose["numberOfSubdomains"] = np_ranks
-    decompose["coeffs", "n"] = [np_ranks, 1, 1]
-    return {"dt_s": dt, "component_cells": int(np.prod(counts)), "density_ratio": scene["overset.density_ratio"],
-            "mass_kg": mass}
+    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
+    return {"dt_s": dt, "component_cells": int(np.prod(counts)), "mass_kg": mass,
+            "density_ratio": density / scene["fluid.density"]}
 
 
 def mesh(case_dir: Path) -> dict:
     """Background and component meshes, merged, scaled to metres, zoned; checkMesh figures."""
     component = case_dir / "particle"
-    stage(["blockMesh"], case_dir, "log.blockMesh")
-    stage(["blockMesh"], component, "log.blockMesh")
-    stage(["snappyHexMesh", "-overwrite"], component, "log.snappyHexMesh")
-    stage(["mergeMeshes", str(case_dir), str(component), "-overwrite"], case_dir, "log.mergeMeshes")
-    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
-    stage(["topoSet"], case_dir, "log.topoSet")
-    stage(["setFields"], case_dir, "log.setFields")
-    stage(["checkMesh"], case_dir, "log.checkMesh")
-    text = (case_dir / "log.checkMesh").read_text()
-    cells = re.search(r"cells:\s+(\d+)", text)
+    stage(["blockMesh"], case_dir)
+    stage(["blockMesh"], component)
+    stage(["snappyHexMesh", "-overwrite"], component)
+    stage(["mergeMeshes", str(case_dir), str(component), "-overwrite"], case_dir)
+    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir)
+    stage(["topoSet"], case_dir)
+    stage(["setFields"], case_dir)
+    stage(["checkMesh"], case_dir)
+    figures = mesh_figures((case_dir / "log.checkMesh").read_text())
     component_cells = re.findall(r"cellSet component now size (\d+)", (case_dir / "log.topoSet").read_text())
-    return {"cells": int(cells[1]) if cells else 0,
-            "component_cells": int(component_cells[-1]) if component_cells else 0,
-            "max_non_orthogonality": float(re.search(r"Max: ([\d.]+) average", text)[1]),
-            "mesh_ok": "Failed" not in text.split("Checking geometry")[-1]}
+    return {**figures, "component_cells": int(component_cells[-1]) if component_cells else 0}
 
 
 def start_in_couette_flow(scene, case_dir: Path) -> None:
@@ -182,27 +185,62 @@ def start_in_couette_flow(scene, case_dir: Path) -> None:
     FoamFieldFile(case_dir / "0/U").internal_field = np.column_stack([u, 0 * u, 0 * u])
 
 
+class MotionReader:
+    """The body's (t, phi, dphi/dt), one row per completed time step, fed the solver log's lines
+    as they come: the last outer corrector's motion report before the next `Time =` line. phi
+    is the body x axis (the major axis) in the x-z plane, unwrapped."""
+
+    def __init__(self):
+        self.t, self.phi, self.rate = [], [], []
+        self.time = None
+        self.orientation = self.spin = None
+        self.fpe = False
+
+    def feed(self, lines) -> "MotionReader":
+        for line in lines:
+            if m := TIME.match(line):
+                self._close()
+                self.time = float(m[1])
+            elif m := ORIENTATION.match(line):
+                self.orientation = m[1]
+            elif m := SPIN.match(line):
+                self.spin = m[1]
+            elif "sigFpe" in line:
+                self.fpe = True
+        return self
+
+    def _close(self) -> None:
+        if self.time is not None and self.orientation and self.spin:
+            r = np.array(self.orientation.split(), float).reshape(3, 3)
+            phi = math.atan2(r[2, 0], r[0, 0])
+            if self.phi:                        # headless axis: continue modulo pi
+                phi += math.pi * round((self.phi[-1] - phi) / math.pi)
+            self.t.append(self.time)
+            self.phi.append(phi)
+            self.rate.append(-float(self.spin.split()[1]))
+        self.orientation = self.spin = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.array(self.t), np.array(self.phi), np.array(self.rate)
+
+
 def read_motion(log: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, phi, dphi/dt) of the body, one row per completed time step (the last outer corrector's
-    motion report): phi of the body x axis (the major axis) in the x-z plane, unwrapped."""
+    """(t, phi, dphi/dt) of every completed time step of a solver log (a run by hand, say)."""
     text = log.read_text(errors="replace") if log.exists() else ""
-    rows = []
-    steps = list(TIME.finditer(text))
-    for this, following in zip(steps, steps[1:]):
-        block = text[this.end():following.start()]
-        orientation, spin = ORIENTATION.findall(block), SPIN.findall(block)
-        if orientation and spin:
-            r = np.array(orientation[-1].split(), float).reshape(3, 3)
-            rows.append((float(this[1]), math.atan2(r[2, 0], r[0, 0]), -float(spin[-1].split()[1])))
-    if not rows:
-        return np.empty(0), np.empty(0), np.empty(0)
-    t, phi, rate = map(np.array, zip(*rows))
-    return t, np.unwrap(2 * phi) / 2, rate
+    return MotionReader().feed(text.splitlines()).arrays()
 
 
-def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """Free rotation to the scene's half orbits; returns (RunRecord, {"t", "phi", "rate"})."""
-    check(scene)
+def divergence(rates, shear_rate: float) -> str | None:
+    """The symptom of a diverging coupling in the spins so far, or None."""
+    rates = np.asarray(rates)
+    if len(rates) and (not np.all(np.isfinite(rates)) or np.abs(rates).max() > SPIN_LIMIT * shear_rate):
+        return (f"body spin {np.nanmax(np.abs(rates)) / shear_rate:.3g} x shear rate: divergence of the "
+                "fluid-body coupling detected")
+    return None
+
+
+def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """Free rotation to the scene's half orbits; (RunRecord, {"t", "phi", "rate", "settle"} or None)."""
     case_dir = run_dir / "case"
     plan = write_case(scene, case_dir, np_ranks)
     record = RunRecord(method="overset", ranks=np_ranks, files={"case": "case"})
@@ -210,74 +248,110 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
                               outer_correctors=scene["overset.outer_correctors"])
     gamma = scene["flow.shear_rate"]
     settle = math.radians(scene["overset.settle_angle"])
-    turn = settle + scene["run.half_orbits"] * math.pi
+    turn = settle + scene.half_orbits * math.pi
+    motion = MotionReader()
+    state = {"stopping": False, "reported": 0.0}
     start = time.perf_counter()
-    log = case_dir / "log.overPimpleDyMFoam"
-    solver, stopping = None, False
-    try:
+
+    def watch(lines):
+        motion.feed(lines)
+        if not motion.t:
+            return
+        symptom = divergence(motion.rate, gamma)
+        if symptom:
+            raise Unstable(f"{symptom} at t = {motion.t[-1]:.3g} s")
+        turned = motion.phi[0] - motion.phi[-1]
+        if turned >= turn and not state["stopping"]:
+            FoamFile(case_dir / "system/controlDict")["stopAt"] = \
+                "writeNow" if "foam_vtk" in scene["outputs.write"] else "noWriteNow"
+            state["stopping"] = True
+        if turned / turn >= state["reported"] + 0.1:
+            state["reported"] = math.floor(10 * turned / turn) / 10
+            say(f"overset: t = {motion.t[-1] * 1e6:.1f} us, turned {np.degrees(turned):.0f} of "
+                f"{np.degrees(turn):.0f} deg, {time.perf_counter() - start:.0f} s")
+
+    turning = None
+    with outcome(record):
         quality = mesh(case_dir)
         record.counts = {"cells": quality["cells"], "component_cells": quality["component_cells"]}
         record.diagnostics["mesh_quality"] = quality
         start_in_couette_flow(scene, case_dir)
         if np_ranks > 1:
-            stage(["decomposePar", "-force"], case_dir, "log.decomposePar")
+            stage(["decomposePar", "-force"], case_dir)
         say(f"overset: {quality['cells']} cells ({quality['component_cells']} in the particle component), "
             f"dt = {plan['dt_s']:.3g} s ({scene['overset.step']:g} / shear rate), density ratio "
             f"{plan['density_ratio']:g}, {np_ranks} rank(s), case {case_dir}")
-        command = ["overPimpleDyMFoam", "-case", str(case_dir)]
-        if np_ranks > 1:
-            command = [FOAM_MPIRUN, "-np", str(np_ranks), *command, "-parallel"]
-        with open(log, "w") as out:
-            solver = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=foam_env())
-        reported = 0.0
-        while solver.poll() is None:
-            time.sleep(2)
-            t, phi, rate = read_motion(log)
-            if not len(t):
-                continue
-            turned = phi[0] - phi[-1]
-            if not np.all(np.isfinite(rate)) or np.abs(rate).max() > 10 * gamma:
-                solver.terminate()
-                solver.wait()
-                record.status = "unstable"
-                record.message = (f"body spin {np.nanmax(np.abs(rate)) / gamma:.3g} x shear rate at t = {t[-1]:.3g} s: "
-                                  "divergence of the fluid-body coupling detected")
-                break
-            if turned >= turn and not stopping:
-                FoamFile(case_dir / "system/controlDict")["stopAt"] = \
-                    "writeNow" if "foam_vtk" in scene["outputs.write"] else "noWriteNow"
-                stopping = True
-            if turned / turn >= reported + 0.1:
-                reported = math.floor(10 * turned / turn) / 10
-                say(f"overset: t = {t[-1] * 1e6:.1f} us, turned {np.degrees(turned):.0f} of "
-                    f"{np.degrees(turn):.0f} deg, {time.perf_counter() - start:.0f} s")
-        if record.status == "ok" and solver.returncode == 0 and "foam_vtk" in scene["outputs.write"]:
+        try:
+            stage(["overPimpleDyMFoam"], case_dir, np_ranks=np_ranks, watch=watch)
+        except Failed:
+            if motion.fpe:
+                raise Unstable("floating-point exception in overPimpleDyMFoam: divergence detected") from None
+            raise
+        finally:
+            record.counts["steps"] = len(motion.t)
+        if "foam_vtk" in scene["outputs.write"]:
             if np_ranks > 1:
-                stage(["reconstructPar"], case_dir, "log.reconstructPar")
-            stage(["foamToVTK"], case_dir, "log.foamToVTK")
+                stage(["reconstructPar"], case_dir)
+            stage(["foamToVTK"], case_dir)
             record.files["foam_vtk"] = "case/VTK"
-        if record.status == "ok" and solver.returncode != 0:
-            if "sigFpe" in log.read_text(errors="replace"):
-                record.status = "unstable"
-                record.message = "floating-point exception in overPimpleDyMFoam: divergence detected"
-            else:
-                record.status, record.message = "failed", f"overPimpleDyMFoam failed: {fatal_line(log)}"
-    except FoamFailure as failure:
-        record.status, record.message = "failed", str(failure)
-    except KeyboardInterrupt:
-        record.status, record.message = "interrupted", "interrupted by the user; logs kept"
-    finally:
-        if solver is not None and solver.poll() is None:
-            solver.terminate()
-            solver.wait()
-    record.wall_time_s = time.perf_counter() - start
-    t, phi, rate = read_motion(log)
-    record.counts["steps"] = len(t)
-    if record.status != "ok":
-        return record, None
-    if not stopping:
-        record.message = "run.end_time reached before the half orbits"
-    late = rate[len(rate) // 2:]
-    # white-noise estimate of the step-to-step scatter of the spin (second differences)
-    record.diagnostics["spin_noise"] = float(np.sqrt(np.mean(np.diff(late, 2) ** 2) / 6) / gamma) if len(late) > 2 else None
-    return record, {"t": t, "phi": phi, "rate": rate, "settle": settle}
+        if not state["stopping"]:
+            record.message = "run.end_time reached before the half orbits"
+        t, phi, rate = motion.arrays()
+        late = rate[len(rate) // 2:]
+        # white-noise estimate of the step-to-step scatter of the spin (second differences)
+        record.diagnostics["spin_noise"] = float(np.sqrt(np.mean(np.diff(late, 2) ** 2) / 6) / gamma) \
+            if len(late) > 2 else None
+        turning = {"t": t, "phi": phi, "rate": rate, "settle": settle}
+    return record, turning
+
+
+class Overset(Engine, method="overset"):
+    labels = {"rotation": "OpenFOAM overset (free)"}
+    keys = {
+        "overset.cells_across": key("int", 32, "couette, overset: background cells across the gap",
+                                    (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
+        "overset.surface_level": key("int", 2, "couette, overset: snappyHexMesh level at the particle in the "
+                                     "component (each level halves the background cell)", (lambda v: 0 <= v <= 5, "in 0..5")),
+        "overset.step": key("float", 0.02, "couette, overset: time step x shear rate", (lambda v: 0 < v <= 0.1, "in (0, 0.1]")),
+        "overset.min_density_ratio": key("float", 10.0, "couette, overset: the free body is run at least this many "
+                                         "times as dense as the fluid (v1912's explicit coupling diverges for lighter "
+                                         "bodies; a numerical floor under particle.density, stated in each record)", positive),
+        "overset.relaxation": key("float", 0.3, "couette, overset: six-DoF accelerationRelaxation",
+                                  (lambda v: 0 < v <= 1, "in (0, 1]")),
+        "overset.outer_correctors": key("int", 3, "couette, overset: PIMPLE outer correctors per step (they "
+                                        "converge the fluid; v1912 moves the body once per step)", (lambda v: v >= 1, ">= 1")),
+        "overset.settle_angle": key("float", 20.0, "couette, overset: the period is timed from when the body has "
+                                    "turned this far [deg] (its start-up kick in the suddenly imposed shear left "
+                                    "behind)", (lambda v: 0 <= v < 180, "in [0, 180)")),
+        "overset.margin": key("float", AUTO, "couette, overset: component box beyond the particle [m] (auto: 3 "
+                              "background cells; with 1.5 cells a lambda = 2 body turned at half Jeffery's rate)", positive),
+        "bench.overset_surface_levels": key("vector", [1, 2], "bench, couette: overset surface levels",
+                                            (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
+        "stability.overset_relaxations": key("vector", [0.3, 1.0], "stability sweep: overset accelerationRelaxation "
+                                             "values", (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 1, "values in (0, 1]")),
+        "stability.overset_density_ratios": key("vector", [1.0, 3.0, 10.0], "stability sweep: overset body / fluid "
+                                                "density ratios (overset.min_density_ratio)",
+                                                (lambda v: len(v) >= 1 and min(v) > 0, "values > 0")),
+        "stability.overset_orbit_fraction": key("float", 0.1, "stability sweep: simulated time of each overset run, "
+                                                "in Jeffery periods", (lambda v: 0 < v <= 1, "in (0, 1]")),
+    }
+
+    def check(self, scene) -> None:
+        check_room(scene)
+
+    def run(self, scene, run_dir, np_ranks=1, say=print):
+        return run_rotation(scene, run_dir, np_ranks, say)
+
+    def bench_levels(self, scene):
+        cell = background_cell(scene)
+        return [(f"level{int(n)}", {"overset.surface_level": int(n)}, cell / 2 ** int(n))
+                for n in scene["bench.overset_surface_levels"]]
+
+    def stability_sweep(self, scene):
+        return {"column": ("overset.relaxation", scene["stability.overset_relaxations"]),
+                "row": ("overset.min_density_ratio", scene["stability.overset_density_ratios"]),
+                "fixed": {"run.end_time": scene["stability.overset_orbit_fraction"] * scene.jeffery_period},
+                "note": f"Each run: {scene['stability.overset_orbit_fraction']:g} Jeffery periods of a free body; "
+                        f"divergence is detected as a body spin above {SPIN_LIMIT} x the shear rate, NaN, or a "
+                        "floating-point exception of the solver. Spin noise: rms step-to-step scatter of the body's "
+                        "spin (white-noise estimate from second differences)."}

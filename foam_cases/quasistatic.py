@@ -13,23 +13,18 @@ from __future__ import annotations
 
 import re
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
 from foamlib import FoamFieldFile, FoamFile
 
-from foam_cases.case import fatal_line, run_utility
+from core import units
+from core.record import Failed, RunRecord, outcome
+from foam_cases.openfoam import clone, decompose, mesh_figures, stage
 from meshes import spheroid
-from xcheck import units
-from xcheck.record import RunRecord
 
 TEMPLATE = Path(__file__).with_name("couette")
 MOMENT = re.compile(r"^\s*\S+\s+\(\s*\S+\s+(\S+)\s+\S+\s*\)")     # total torque, y component
-
-
-class FoamFailure(RuntimeError):
-    pass
 
 
 def orientations(scene) -> np.ndarray:
@@ -37,8 +32,8 @@ def orientations(scene) -> np.ndarray:
 
 
 def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
-    """Copy the template and size it from the scene; the particle's axis at angle phi."""
-    shutil.copytree(TEMPLATE, case_dir)
+    """Clone the template and size it from the scene; the particle's axis at angle phi."""
+    clone(TEMPLATE, case_dir)
     um = units.LENGTH
     length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
     cell = height / scene["foam.cells_across"]
@@ -58,32 +53,18 @@ def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
     control["functions", "forces", "CofR"] = centre.tolist()
     control["functions", "forces", "rhoInf"] = scene["fluid.density"]
     FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
-    decompose = FoamFile(case_dir / "system/decomposeParDict")
-    decompose["numberOfSubdomains"] = np_ranks
-    decompose["coeffs", "n"] = [np_ranks, 1, 1]
-
-
-def stage(args, case_dir: Path, log: str, ranks: int = 1) -> None:
-    """One OpenFOAM utility or solver run; a non-zero exit raises FoamFailure with its fatal line."""
-    if run_utility(args, case_dir, log, ranks) != 0:
-        raise FoamFailure(f"{args[0]} failed: {fatal_line(case_dir / log)}")
+    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
 
 
 def mesh(case_dir: Path) -> dict:
     """blockMesh, snappyHexMesh, scale to metres, checkMesh; returns the quality figures."""
-    stage(["blockMesh"], case_dir, "log.blockMesh")
-    stage(["snappyHexMesh", "-overwrite"], case_dir, "log.snappyHexMesh")
-    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir, "log.transformPoints")
-    stage(["checkMesh"], case_dir, "log.checkMesh")
+    stage(["blockMesh"], case_dir)
+    stage(["snappyHexMesh", "-overwrite"], case_dir)
+    stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir)
+    stage(["checkMesh"], case_dir)
     text = (case_dir / "log.checkMesh").read_text()
-
-    def number(pattern):
-        m = re.search(pattern, text)
-        return float(m[1]) if m else float("nan")
-
-    return {"cells": int(number(r"cells:\s+(\d+)")), "max_non_orthogonality": number(r"Max: ([\d.]+) average"),
-            "max_skewness": number(r"Max skewness = ([\d.eE+-]+)"), "mesh_ok": "Mesh OK." in text,
-            "particle_faces": int(number(r"particle\s+(\d+)\s+\d+"))}
+    faces = re.search(r"particle\s+(\d+)\s+\d+", text)
+    return {**mesh_figures(text), "particle_faces": int(faces[1]) if faces else 0}
 
 
 def face_centres(case_dir: Path, patch: str = "particle") -> np.ndarray:
@@ -126,7 +107,7 @@ def torque(case_dir: Path, plate_speed: float, wall_velocity: np.ndarray, np_ran
     returns the y torque and the SIMPLE iterations."""
     for stale in [*case_dir.glob("processor*"), *case_dir.glob("postProcessing"),
                   *(p for p in case_dir.iterdir() if p.name.isdigit() and p.name != "0")]:
-        shutil.rmtree(stale)                # the previous solve's results and torques
+        shutil.rmtree(stale)    # the previous solve's results (foamlib's clean would take the mesh and logs too)
     velocity = FoamFile(case_dir / "0/U")
     velocity["boundaryField", "bottom", "value"] = [-plate_speed, 0.0, 0.0]
     velocity["boundaryField", "top", "value"] = [plate_speed, 0.0, 0.0]
@@ -139,27 +120,27 @@ def torque(case_dir: Path, plate_speed: float, wall_velocity: np.ndarray, np_ran
     log = (case_dir / f"log.simpleFoam.{tag}").read_text()
     converged = re.search(r"SIMPLE solution converged in (\d+) iterations", log)
     if not converged:
-        raise FoamFailure(f"simpleFoam ({tag}) did not converge within the iteration limit")
+        raise Failed(f"simpleFoam ({tag}) did not converge within the iteration limit")
     return float(rows[-1][1]), int(converged[1])
 
 
-def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """omega(phi) at the scene's orientations; returns (RunRecord, {"phi", "rate", ...})."""
+def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """omega(phi) at the scene's orientations; (RunRecord, {"phi", "rate"} or None)."""
     record = RunRecord(method="foam", ranks=np_ranks)
     spin = scene["flow.shear_rate"] / 2
     angles = orientations(scene)
     rates, qualities, iterations = [], [], []
-    start = time.perf_counter()
-    try:
+    curve = None
+    with outcome(record):
         for k, phi in enumerate(angles):
             case_dir = run_dir / f"phi{np.degrees(phi):05.1f}"
             write_case(scene, case_dir, phi, np_ranks)
             quality = mesh(case_dir)
             if not quality["mesh_ok"]:
-                raise FoamFailure(f"checkMesh failed at phi = {np.degrees(phi):.1f} deg (see {case_dir}/log.checkMesh)")
+                raise Failed(f"checkMesh failed at phi = {np.degrees(phi):.1f} deg (see {case_dir}/log.checkMesh)")
             arm = face_centres(case_dir) - np.asarray(scene["particle.center"])
             spinning = without_net_flux(np.cross([0.0, spin, 0.0], arm), face_areas(case_dir))
-            driven, n_a = torque(case_dir, scene.u_max, np.zeros_like(arm), np_ranks, "shear")
+            driven, n_a = torque(case_dir, scene.wall_speed, np.zeros_like(arm), np_ranks, "shear")
             resisted, n_b = torque(case_dir, 0.0, spinning, np_ranks, "spin")
             omega = -driven * spin / resisted
             rates.append(-omega)                   # dphi/dt = -omega_y
@@ -168,14 +149,8 @@ def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
             say(f"foam: phi = {np.degrees(phi):5.1f} deg ({k + 1}/{len(angles)}): {quality['cells']} cells, "
                 f"omega_y = {omega:.5g} rad/s ({omega / scene['flow.shear_rate']:.4f} x shear rate), "
                 f"{n_a}+{n_b} SIMPLE iterations")
-    except FoamFailure as failure:
-        record.status, record.message = "failed", str(failure)
-    except KeyboardInterrupt:
-        record.status, record.message = "interrupted", "interrupted by the user; logs kept"
-    record.wall_time_s = time.perf_counter() - start
-    if record.status != "ok":
-        return record, None
-    record.counts = {"orientations": len(angles), "cells": max(q["cells"] for q in qualities)}
-    record.diagnostics.update({"mesh_quality": qualities, "simple_iterations": iterations,
-                               "surface_level": scene["foam.surface_level"]})
-    return record, {"phi": angles, "rate": np.array(rates)}
+        record.counts = {"orientations": len(angles), "cells": max(q["cells"] for q in qualities)}
+        record.diagnostics.update({"mesh_quality": qualities, "simple_iterations": iterations,
+                                   "surface_level": scene["foam.surface_level"]})
+        curve = {"phi": angles, "rate": np.array(rates)}
+    return record, curve

@@ -1,11 +1,12 @@
-"""SPH path: scene -> LAMMPS deck (units micro) -> `lmp` from the PyPI wheel -> results.
+"""SPH engine: scene -> LAMMPS deck (units micro) -> `lmp` from the PyPI wheel -> record + observable.
 
 Two decks, each an ordinary LAMMPS input with a header of LAMMPS variables computed here and
 written into the run folder so that a LAMMPS user can read or rerun it:
-- `channel.lmp` (duct, and the wall calibration's plates): loops until the flow is steady
-  (`run.steady_tolerance`), then samples the velocity field;
-- `couette.lmp` (a rigid spheroid between moving plates): turns until this module, watching
-  the log, has seen the half orbits the scene asks for and writes the deck's stop file.
+- `channel.lmp` (observable "field": steady flow, also the wall calibration's plates): loops
+  until the flow is steady (`run.steady_tolerance`), then samples the velocity field;
+- `couette.lmp` (observable "rotation": a rigid spheroid between moving plates): turns until
+  this module, watching the log, has seen the half orbits the scene asks for and writes the
+  deck's stop file.
 Both halt on a blow-up; this module classifies the outcome from the log.
 """
 from __future__ import annotations
@@ -13,18 +14,17 @@ from __future__ import annotations
 import math
 import re
 import shutil
-import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from core import orientation, process, units
+from core.engine import Engine
+from core.record import Failed, RunRecord, Unstable, outcome
+from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
 from sph_case import walls
-from xcheck import units
-from xcheck.record import RunRecord
-from xcheck.scene import AUTO, InputError
 
 CHANNEL_DECK = Path(__file__).with_name("channel.lmp")
 COUETTE_DECK = Path(__file__).with_name("couette.lmp")
@@ -34,8 +34,49 @@ BLOWUP_DENSITY_SPREAD = 0.1     # (rho_max - rho_min)/rho0 far past weak compres
 NEIGHBOUR_SKIN = 0.25           # fraction of h
 SAMPLE_DECAYS = 0.5             # averaging window after steady state, in slowest decay times
 SAMPLE_FRAMES = 5
+VISCOUS_ACOUSTIC = 2.5          # dt <= this x nu/c0^2 (measured, h/dx = 3; see dt_limit)
+SKIN_M = 0.5e-6                 # the neighbour skin the shortest periodic box must also hold
 
 
+# --- the SPH settings a scene implies ------------------------------------------------------------
+def h(scene) -> float:
+    return scene["sph.smoothing_length"]
+
+
+def spacing(scene) -> float:
+    return scene["sph.spacing"] if scene["sph.spacing"] != AUTO else h(scene) / 3
+
+
+def sound_speed(scene) -> float:
+    return scene["sph.sound_speed_factor"] * scene.u_max
+
+
+def dt_limit(scene) -> float:
+    """Largest stable time step.
+
+    Morris et al. (1997) limits with smoothing length = cutoff/2 (LAMMPS Lucy kernel):
+    acoustic 0.125 h/c0, viscous 0.031 h^2/nu, body force 0.18 sqrt(h/g); and a measured one,
+    VISCOUS_ACOUSTIC nu/c0^2: once the kernel Reynolds number c0 h/nu passes about 20, fix sph
+    grows a bulk density oscillation at the acoustic limit (README, "SPH stability").
+    """
+    hs, c0 = h(scene) / 2, sound_speed(scene)
+    limits = [0.25 * hs / c0, VISCOUS_ACOUSTIC * scene.nu / c0**2, 0.125 * hs**2 / scene.nu]
+    if scene.body_force > 0:
+        limits.append(0.25 * math.sqrt(hs / scene.body_force))
+    return min(limits)
+
+
+def dt(scene) -> float:
+    return scene["sph.dt"] if scene["sph.dt"] != AUTO else scene["sph.dt_factor"] * dt_limit(scene)
+
+
+def periodic_length(scene) -> float:
+    if scene["sph.periodic_length"] != AUTO:
+        return scene["sph.periodic_length"]
+    return scene["channel.length"] if scene.has_particle else min(scene["channel.length"], 3 * h(scene))
+
+
+# --- the lattice ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Direction:
     """Lattice along one axis: n fluid layers of spacing d between walls of m layers."""
@@ -85,6 +126,10 @@ class Layout:
                 "fluid_zlo": self.z.fluid_bounds[0], "fluid_zhi": self.z.fluid_bounds[1]}
 
     @property
+    def shift(self) -> np.ndarray:
+        return np.array([self.x.shift, self.y.shift, self.z.shift])
+
+    @property
     def fluid_atoms(self):
         return self.x.fluid_layers * self.y.fluid_layers * self.z.fluid_layers
 
@@ -95,29 +140,19 @@ class Layout:
 
 
 def layout(scene, plates: bool = False) -> Layout:
-    """Lattice of the scene's channel; `plates` drops the side walls (y periodic over the short
-    SPH box), for the calibration; a Couette cell is periodic over the scene's width."""
+    """Lattice of the scene's channel: walls where the scene has them, periodic elsewhere (x over
+    the SPH box); `plates` makes y periodic over the short SPH box too (the wall calibration)."""
     um = units.LENGTH
-    h, dx = scene.h * um, scene.spacing * um
-    offset = walls.offset(scene.h, scene.spacing) * um if scene["sph.wall_treatment"] == "calibrated" else 0.0
+    hu, dx = h(scene) * um, spacing(scene) * um
+    offset = walls.offset(h(scene), spacing(scene)) * um if scene["sph.wall_treatment"] == "calibrated" else 0.0
     if plates:
-        y = periodic_direction(scene.sph_periodic_length * um, dx)
-    elif scene.couette:
-        y = periodic_direction(scene["channel.width"] * um, dx)
+        y = periodic_direction(periodic_length(scene) * um, dx)
+    elif "y" in scene.walls:
+        y = walled_direction(scene["channel.width"] * um, dx, hu, offset)
     else:
-        y = walled_direction(scene["channel.width"] * um, dx, h, offset)
-    return Layout(periodic_direction(scene.sph_periodic_length * um, dx), y,
-                  walled_direction(scene["channel.height"] * um, dx, h, offset), offset)
-
-
-def check(scene) -> None:
-    """What only the SPH path can judge, before it starts: the wall calibration's range, and the
-    particle's density (every SPH particle here carries the fluid's mass)."""
-    layout(scene)
-    density = scene.get("particle.density", AUTO)
-    if scene.has_particle and density != AUTO and density != scene["fluid.density"]:
-        raise InputError(f"particle.density = {density!r}: the SPH path models neutrally buoyant "
-                         f"particles only, allowed: auto or {scene['fluid.density']!r} (fluid.density)")
+        y = periodic_direction(scene["channel.width"] * um, dx)
+    return Layout(periodic_direction(periodic_length(scene) * um, dx), y,
+                  walled_direction(scene["channel.height"] * um, dx, hu, offset), offset)
 
 
 def particle_mass(scene, lay: Layout) -> float:
@@ -125,41 +160,98 @@ def particle_mass(scene, lay: Layout) -> float:
     return scene["fluid.density"] * units.DENSITY * lay.x.spacing * lay.y.spacing * lay.z.spacing
 
 
-def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
-    rho0 = scene["fluid.density"] * units.DENSITY
-    values = dict(lay.deck_variables())
-    values.update(extra)
-    values.update({
-        "particle_mass": f"{particle_mass(scene, lay):.10g}",
-        "rho0": f"{rho0:.10g}",
-        "c0": f"{scene.sound_speed * units.VELOCITY:.10g}",
-        "mu": f"{scene['fluid.viscosity'] * units.VISCOSITY:.10g}",
-        "h": f"{scene.h * units.LENGTH:.10g}",
-        "skin": f"{NEIGHBOUR_SKIN * scene.h * units.LENGTH:.10g}",
-        "dt": f"{scene.dt * units.TIME:.10g}",
-        "max_spread": f"{BLOWUP_DENSITY_SPREAD:g}",
-    })
-    values.update({k: str(v) for k, v in steps.items()})
-    lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
-             f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls)"]
-    lines += [f"variable        {k} index {v}" for k, v in values.items()]
-    return "\n".join(lines) + "\n\n"
+# --- the log ---------------------------------------------------------------------------------------
+CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
+HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
+BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
+WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
 
 
-def step_plan(scene) -> dict[str, int]:
-    """Duct: check steadiness once per slowest decay time, progress ten times as often.
-    Couette: a thermo row every 1/ORBIT_SAMPLES of the Jeffery period, a stop check every ten."""
-    interval = scene.jeffery_period / ORBIT_SAMPLES * 10 if scene.couette else scene.decay_time
-    progress = max(1, math.ceil(interval / scene.dt) // 10)
-    check = progress * 10
-    plan = {"check_every": check, "progress_every": progress,
-            "max_chunks": max(2, math.ceil(scene.end_time / (check * scene.dt)))}
-    if not scene.couette:
-        sample_every = max(1, round(SAMPLE_DECAYS * scene.decay_time / scene.dt / (SAMPLE_FRAMES - 1)))
-        plan.update(sample_every=sample_every, sample_steps=sample_every * (SAMPLE_FRAMES - 1))
-    return plan
+class LogParser:
+    """The thermo table and the deck's markers, fed the log's lines as they come.
+
+    Markers are matched as whole lines: the log also echoes the `print` commands that make them.
+    A thermo row is a numeric line as wide as the last `Step Time ...` header.
+    """
+
+    def __init__(self):
+        self.columns: list[str] = []
+        self.rows: list[list[float]] = []
+        self.checks: list[tuple] = []
+        self.body = None
+        self.errors: list[str] = []
+        self.markers: set[str] = set()
+        self.halted = 0
+        self.lost = False
+        self.wall_time = math.nan
+
+    def feed(self, lines) -> "LogParser":
+        for raw in lines:
+            line = raw.strip()
+            fields = line.split()
+            if fields[:2] == ["Step", "Time"]:
+                self.columns = fields
+            elif self.columns and len(fields) == len(self.columns) and fields[0][:1].isdigit():
+                try:
+                    self.rows.append([float(v) for v in fields])
+                except ValueError:
+                    pass
+            elif line.startswith("XCHECK"):
+                if m := CHECK.match(line):
+                    self.checks.append(tuple(float(v) for v in m.groups()))
+                elif m := BODY.match(line):
+                    self.body = tuple(float(v) for v in m.groups())
+                else:
+                    self.markers.add(line.split()[1])
+            elif line.startswith("ERROR"):
+                self.errors.append(line)
+            if m := HALT.search(line):
+                self.halted = int(float(m[1]))
+            if "Lost atoms" in line:
+                self.lost = True
+            if m := WALL.search(line):
+                self.wall_time = int(m[1]) * 3600 + int(m[2]) * 60 + int(m[3])
+        return self
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([r[self.columns.index(name)] for r in self.rows])
+
+    def table(self) -> dict[str, np.ndarray]:
+        rows = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        return {name: rows[:, i] for i, name in enumerate(self.columns)}
 
 
+def parse_log(text: str) -> LogParser:
+    return LogParser().feed(text.splitlines())
+
+
+def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
+    """Diagnostics from the log into the record; a blow-up raises Unstable, a failure Failed."""
+    col = parsed.table()
+    if parsed.rows:
+        rho_min, rho_max = col["c_rho_min"], col["c_rho_max"]
+        record.diagnostics.update({
+            "steps": int(col["Step"][-1]), "simulated_time_s": col["Time"][-1] / units.TIME,
+            "density_min": float(rho_min.min()), "density_max": float(rho_max.max()),
+            "density_spread": float(np.max(rho_max - rho_min) / rho_max[0]),
+            "lost_atoms": int(col["Atoms"][0] - col["Atoms"][-1])})
+    record.diagnostics["lammps_wall_time_s"] = parsed.wall_time
+    nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
+    if parsed.halted or parsed.lost or nan:
+        symptoms = []
+        if parsed.halted & 1:
+            symptoms.append(f"density spread past {BLOWUP_DENSITY_SPREAD:g}")
+        if parsed.halted & 2 or parsed.lost:
+            symptoms.append("lost atoms")
+        if nan:
+            symptoms.append("NaN in thermo output")
+        raise Unstable(f"blow-up detected after step {record.diagnostics.get('steps', 0)}: "
+                       f"{', '.join(symptoms)}; no field written")
+    if returncode != 0 or "done" not in parsed.markers:
+        raise Failed(parsed.errors[-1] if parsed.errors else f"lmp exited with status {returncode}")
+
+
+# --- running ---------------------------------------------------------------------------------------
 def lammps_command(np_ranks: int) -> list[str]:
     bindir = Path(sys.executable).parent
     lmp = str(bindir / "lmp") if (bindir / "lmp").exists() else shutil.which("lmp")
@@ -171,45 +263,59 @@ def lammps_command(np_ranks: int) -> list[str]:
     return [mpirun, "-np", str(np_ranks), lmp]
 
 
-CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
-HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
-BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
+def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
+    values = dict(lay.deck_variables())
+    values.update(extra)
+    values.update({
+        "particle_mass": f"{particle_mass(scene, lay):.10g}",
+        "rho0": f"{scene['fluid.density'] * units.DENSITY:.10g}",
+        "c0": f"{sound_speed(scene) * units.VELOCITY:.10g}",
+        "mu": f"{scene['fluid.viscosity'] * units.VISCOSITY:.10g}",
+        "h": f"{h(scene) * units.LENGTH:.10g}",
+        "skin": f"{NEIGHBOUR_SKIN * h(scene) * units.LENGTH:.10g}",
+        "dt": f"{dt(scene) * units.TIME:.10g}",
+        "max_spread": f"{BLOWUP_DENSITY_SPREAD:g}",
+    })
+    values.update({k: str(v) for k, v in steps.items()})
+    lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
+             f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls)"]
+    lines += [f"variable        {k} index {v}" for k, v in values.items()]
+    return "\n".join(lines) + "\n\n"
 
 
-def _thermo(lines: list[str]) -> tuple[list[str], np.ndarray]:
-    """Thermo columns (from the last header) and every numeric row under a header of that width."""
-    columns, rows = [], []
-    for line in lines:
-        fields = line.split()
-        if fields[:2] == ["Step", "Time"]:
-            columns = fields
-        elif columns and len(fields) == len(columns):
-            try:
-                rows.append([float(v) for v in fields])
-            except ValueError:
-                pass
-    return columns, np.array(rows) if rows else np.zeros((0, max(len(columns), 1)))
+def step_plan(scene, interval: float) -> dict[str, int]:
+    """A stop check every `interval` [s] of simulated time, a progress row ten times as often."""
+    progress = max(1, math.ceil(interval / dt(scene)) // 10)
+    check = progress * 10
+    return {"check_every": check, "progress_every": progress,
+            "max_chunks": max(2, math.ceil(scene.end_time / (check * dt(scene))))}
 
 
-def parse_log(text: str) -> dict:
-    """Thermo table and the deck's own markers.
-
-    Markers are matched as whole lines: the log also echoes the `print` commands that make them.
-    """
-    lines = [line.strip() for line in text.splitlines()]
-    columns, rows = _thermo(lines)
-    checks = [tuple(float(v) for v in m.groups()) for m in map(CHECK.match, lines) if m]
-    body = next((tuple(float(v) for v in m.groups()) for m in map(BODY.match, lines) if m), None)
-    return {"columns": columns, "rows": rows, "checks": checks, "body": body,
-            "errors": [line for line in lines if line.startswith("ERROR")],
-            "steady": "XCHECK steady" in lines, "orbit": "XCHECK orbit" in lines, "done": "XCHECK done" in lines,
-            "halted": next((int(float(m[1])) for m in map(HALT.search, lines) if m), 0),
-            "lost": any("Lost atoms" in line for line in lines), "wall_time": _total_wall_time(text)}
+def _new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -> RunRecord:
+    record = RunRecord(method="sph", ranks=np_ranks,
+                       counts={"atoms": lay.atoms, "fluid_atoms": lay.fluid_atoms},
+                       files={"deck": deck_name, "log": "log.lammps", "screen": "screen.txt"})
+    record.diagnostics.update({"wall_offset_m": lay.offset_um / units.LENGTH, "steps_planned": plan,
+                               "dt_s": dt(scene), "sound_speed_m_s": sound_speed(scene),
+                               "spacing_m": [lay.x.spacing / units.LENGTH, lay.y.spacing / units.LENGTH,
+                                             lay.z.spacing / units.LENGTH]})
+    return record
 
 
-def _total_wall_time(text: str) -> float:
-    m = re.search(r"Total wall time: (\d+):(\d+):(\d+)", text)
-    return int(m[1]) * 3600 + int(m[2]) * 60 + int(m[3]) if m else math.nan
+def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say) -> LogParser:
+    """Run `deck` in run_dir, feeding the log's new lines to a parser and `watch(parser)`; classify."""
+    say(f"sph: {record.counts['atoms']} atoms ({record.counts['fluid_atoms']} fluid), "
+        f"dt = {dt(scene) * units.TIME:.4g} us, {np_ranks} rank(s), log {run_dir / 'log.lammps'}")
+    parsed = LogParser()
+
+    def feed(lines):
+        if lines:
+            watch(parsed.feed(lines))
+
+    returncode = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite"],
+                             run_dir, "screen.txt", watch=feed, watch_log="log.lammps")
+    classify(record, parsed, returncode)
+    return parsed
 
 
 def read_dump(path: Path) -> list[np.ndarray]:
@@ -229,152 +335,118 @@ def read_dump(path: Path) -> list[np.ndarray]:
     return frames
 
 
-def _progress(parsed: dict, scene, say) -> None:
-    t, u, prev = parsed["checks"][-1]
-    change = abs(u - prev) / abs(u) if prev and u else math.nan
-    say(f"sph: t = {t:8.2f} us ({t / (scene.end_time * units.TIME):4.0%} of end_time), "
-        f"u_mean = {u:.4f} m/s, change over one decay time {change:.2e} "
-        f"(steady below {scene['run.steady_tolerance']:g})")
-
-
-def _new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -> RunRecord:
-    record = RunRecord(method="sph", ranks=np_ranks,
-                       counts={"atoms": lay.atoms, "fluid_atoms": lay.fluid_atoms},
-                       files={"deck": deck_name, "log": "log.lammps", "screen": "screen.txt"})
-    record.diagnostics.update({"wall_offset_m": lay.offset_um / units.LENGTH, "steps_planned": plan,
-                               "dt_s": scene.dt, "sound_speed_m_s": scene.sound_speed,
-                               "spacing_m": [lay.x.spacing / units.LENGTH, lay.y.spacing / units.LENGTH,
-                                             lay.z.spacing / units.LENGTH]})
-    return record
-
-
-def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say) -> dict | None:
-    """Run `deck` in run_dir, calling watch(parsed log) as it grows; classify the outcome.
-
-    Returns the parsed log, or None if the run was interrupted (record says so).
-    """
-    log = run_dir / "log.lammps"
-    say(f"sph: {record.counts['atoms']} atoms ({record.counts['fluid_atoms']} fluid), "
-        f"dt = {scene.dt * units.TIME:.4g} us, {np_ranks} rank(s), log {log}")
-    start = time.perf_counter()
-    with open(run_dir / "screen.txt", "w") as screen:
-        proc = subprocess.Popen(lammps_command(np_ranks) + ["-in", deck.name, "-log", log.name, "-nocite"],
-                                cwd=run_dir, stdout=screen, stderr=subprocess.STDOUT)
-        try:
-            while proc.poll() is None:
-                time.sleep(0.5)
-                if log.exists():
-                    watch(parse_log(log.read_text(errors="replace")))
-        except KeyboardInterrupt:
-            proc.terminate()
-            proc.wait()
-            record.status, record.message = "interrupted", "interrupted by the user; logs kept"
-            record.wall_time_s = time.perf_counter() - start
-            return None
-    record.wall_time_s = time.perf_counter() - start
-    parsed = parse_log(log.read_text(errors="replace") if log.exists() else "")
-    _classify(record, parsed, proc.returncode, run_dir)
-    return parsed
-
-
-def run(scene, run_dir: Path, np_ranks: int = 1, plates: bool = False, say=print):
-    """Steady channel flow; return (RunRecord, samples) with samples in scene coordinates."""
+def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False):
+    """Steady channel flow; (RunRecord, field observable in scene coordinates, or None)."""
     lay = layout(scene, plates)
-    plan = step_plan(scene)
+    plan = step_plan(scene, scene.decay_time)
+    sample_every = max(1, round(SAMPLE_DECAYS * scene.decay_time / dt(scene) / (SAMPLE_FRAMES - 1)))
+    plan.update(sample_every=sample_every, sample_steps=sample_every * (SAMPLE_FRAMES - 1))
     deck = run_dir / "in.channel.lmp"
     extra = {"g": f"{scene.body_force * units.ACCELERATION:.10g}",
-             "steady_tolerance": f"{scene['run.steady_tolerance']:g}", "dump_file": "field.dump"}
+             "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump"}
     deck.write_text(deck_header(scene, lay, plan, extra) + CHANNEL_DECK.read_text())
     record = _new_record(scene, lay, plan, np_ranks, deck.name)
+    dump = run_dir / "field.dump"
     seen = [0]
 
     def watch(parsed):
-        if len(parsed["checks"]) > seen[0]:
-            seen[0] = len(parsed["checks"])
-            _progress(parsed, scene, say)
+        if len(parsed.checks) > seen[0]:
+            seen[0] = len(parsed.checks)
+            t, u, prev = parsed.checks[-1]
+            change = abs(u - prev) / abs(u) if prev and u else math.nan
+            say(f"sph: t = {t:8.2f} us ({t / (scene.end_time * units.TIME):4.0%} of end_time), "
+                f"u_mean = {u:.4f} m/s, change over one decay time {change:.2e} "
+                f"(steady below {scene.steady_tolerance:g})")
 
-    parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
-    if parsed is None or record.status != "ok":
-        return record, None
-    record.diagnostics["steady"] = parsed["steady"]
-    if not parsed["steady"]:
-        record.message = "end_time reached before steady state"
-    dump = run_dir / "field.dump"
-    frames = read_dump(dump)
-    samples = np.vstack(frames)
-    samples[:, 1:4] = (samples[:, 1:4] - [lay.x.shift, lay.y.shift, lay.z.shift]) / units.LENGTH
-    samples[:, 4] /= units.VELOCITY
-    record.counts["sample_frames"] = len(frames)
-    if "sph_particles" in scene["outputs.write"]:
-        record.files["sph_particles"] = _write_particles_vtk(run_dir / "particles.vtp", samples[-len(frames[-1]):])
-    dump.unlink()           # an intermediate: the scene asked only for what is written above
-    return record, {"points": samples[:, 2:4], "u": samples[:, 4]}
+    samples = None
+    with outcome(record):
+        try:
+            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
+        except Unstable:
+            dump.unlink(missing_ok=True)            # a blow-up is reported, never written out as data
+            raise
+        record.diagnostics["steady"] = "steady" in parsed.markers
+        if not record.diagnostics["steady"]:
+            record.message = "end_time reached before steady state"
+        frames = read_dump(dump)
+        data = np.vstack(frames)
+        data[:, 1:4] = (data[:, 1:4] - lay.shift) / units.LENGTH
+        data[:, 4] /= units.VELOCITY
+        record.counts["sample_frames"] = len(frames)
+        if "sph_particles" in scene["outputs.write"]:
+            record.files["sph_particles"] = _write_particles_vtk(run_dir / "particles.vtp", data[-len(frames[-1]):])
+        dump.unlink()           # an intermediate: the scene asked only for what is written above
+        samples = {"samples": "particles", "points": data[:, 2:4], "u": data[:, 4],
+                   "kernel": h(scene), "spacing": spacing(scene)}
+    return record, samples
 
 
-def run_couette(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """A spheroid turning in Couette flow; return (RunRecord, rotation) with rotation in SI:
-    t, phi (major-axis angle in the x-z plane, unwrapped), rate (dphi/dt from the body's
-    angular velocity), centre (unwrapped centre of mass)."""
-    from comparison import rotation as rot
-
+def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """A spheroid turning in the shear of moving plates; (RunRecord, rotation in SI or None):
+    t, phi (major-axis angle in the x-z plane, unwrapped), rate (dphi/dt from the body's angular
+    velocity), centre (unwrapped centre of mass)."""
     lay = layout(scene)
-    plan = step_plan(scene)
+    plan = step_plan(scene, scene.jeffery_period / ORBIT_SAMPLES * 10)
     um = units.LENGTH
     a, b, _ = (v * um for v in scene["particle.semi_axes"])
     axis = np.asarray(scene["particle.axis"], float)
     axis /= np.linalg.norm(axis)
-    centre = np.asarray(scene["particle.center"]) * um + [lay.x.shift, lay.y.shift, lay.z.shift]
+    centre = np.asarray(scene["particle.center"]) * um + lay.shift
     extra = {"body_x": f"{centre[0]:.10g}", "body_y": f"{centre[1]:.10g}", "body_z": f"{centre[2]:.10g}",
              "axis_x": f"{axis[0]:.10g}", "axis_y": f"{axis[1]:.10g}", "axis_z": f"{axis[2]:.10g}",
              "body_a": f"{a:.10g}", "body_b": f"{b:.10g}",
              "shear_rate": f"{scene['flow.shear_rate'] / units.TIME:.10g}",
              "z_mid": f"{scene['channel.height'] / 2 * um + lay.z.shift:.10g}",
-             "plate_speed": f"{scene.u_max * units.VELOCITY:.10g}", "stop_file": STOP_FILE}
+             "plate_speed": f"{scene.wall_speed * units.VELOCITY:.10g}", "stop_file": STOP_FILE}
     deck = run_dir / "in.couette.lmp"
     deck.write_text(deck_header(scene, lay, plan, extra) + COUETTE_DECK.read_text())
     record = _new_record(scene, lay, plan, np_ranks, deck.name)
-    turn = scene["run.half_orbits"] * np.pi
+    turn = scene.half_orbits * np.pi
     stop = run_dir / STOP_FILE
-    shown = [0.0]
-
-    def orientation(parsed):
-        col = {name: parsed["rows"][:, i] for i, name in enumerate(parsed["columns"])}
-        quats = np.column_stack([col[f"f_body[1][{k}]"] for k in (10, 11, 12, 13)])
-        return col, rot.flow_gradient_angle(rot.major_axis(quats, parsed["body"][1:]))
+    quaternion = [f"f_body[1][{k}]" for k in (10, 11, 12, 13)]
+    angles, state = [], {"used": 0, "shown": 0.0}
 
     def watch(parsed):
-        if parsed["body"] is None or len(parsed["rows"]) < 2 or stop.exists():
+        """Orientation of the rows added since the last look, unwrapped onto the earlier ones."""
+        if parsed.body is None or len(parsed.rows) <= state["used"]:
             return
-        col, phi = orientation(parsed)
-        turned = phi[0] - phi[-1]
-        if turned >= turn:
+        index = [parsed.columns.index(name) for name in quaternion]
+        new = np.array(parsed.rows[state["used"]:])[:, index]
+        state["used"] = len(parsed.rows)
+        angles.extend(orientation.flow_gradient_angle(orientation.major_axis(new, parsed.body[1:]),
+                                                      angles[-1] if angles else None))
+        turned = angles[0] - angles[-1]
+        if turned >= turn and not stop.exists():
             stop.write_text("half orbits done\n")    # the deck checks for it after each chunk
-        t = col["Time"][-1]
-        if t - shown[0] >= 0.1 * scene.jeffery_period * units.TIME or turned >= turn:
-            shown[0] = t
+        t = parsed.rows[-1][1]
+        if t - state["shown"] >= 0.1 * scene.jeffery_period * units.TIME or turned >= turn:
+            state["shown"] = t
             say(f"sph: t = {t:9.2f} us, axis turned {np.degrees(turned):6.1f} of {np.degrees(turn):.0f} deg "
-                f"(Jeffery: {scene['run.half_orbits'] * scene.jeffery_period / 2 * units.TIME:.1f} us)")
+                f"(Jeffery: {scene.half_orbits * scene.jeffery_period / 2 * units.TIME:.1f} us)")
 
-    parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
-    stop.unlink(missing_ok=True)
-    if parsed is None or record.status != "ok":
-        return record, None
-    if not parsed["orbit"]:
-        record.message = "end_time reached before the half orbits"
-    col, phi = orientation(parsed)
-    n_body, *inertia = parsed["body"]
-    mass = n_body * particle_mass(scene, lay)
-    b_lat = math.sqrt(2.5 * min(inertia) / mass)
-    a_lat = math.sqrt(5 * np.mean(sorted(inertia)[1:]) / mass - b_lat**2)
-    record.counts["body_atoms"] = int(n_body)
-    record.counts["fluid_atoms"] -= int(n_body)          # the body was carved out of the fluid lattice
-    record.diagnostics.update({"aspect_ratio_lattice": a_lat / b_lat,
-                               "body_semi_axes_lattice_m": [a_lat / um, b_lat / um]})
-    image = np.column_stack([col[f"f_body[1][{k}]"] for k in (26, 27, 28)])
-    box = np.array([lay.x.box, lay.y.box, lay.z.box])
-    com = np.column_stack([col[f"f_body[1][{k}]"] for k in (1, 2, 3)]) + image * box
-    return record, {"t": col["Time"] / units.TIME, "phi": phi, "rate": -col["f_body[1][15]"] * units.TIME,
-                    "centre": (com - [lay.x.shift, lay.y.shift, lay.z.shift]) / um}
+    turning = None
+    with outcome(record):
+        try:
+            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
+        finally:
+            stop.unlink(missing_ok=True)
+        if "orbit" not in parsed.markers:
+            record.message = "end_time reached before the half orbits"
+        n_body, *inertia = parsed.body
+        mass = n_body * particle_mass(scene, lay)
+        b_lat = math.sqrt(2.5 * min(inertia) / mass)
+        a_lat = math.sqrt(5 * np.mean(sorted(inertia)[1:]) / mass - b_lat**2)
+        record.counts["body_atoms"] = int(n_body)
+        record.counts["fluid_atoms"] -= int(n_body)          # the body was carved out of the fluid lattice
+        record.diagnostics.update({"aspect_ratio_lattice": a_lat / b_lat,
+                                   "body_semi_axes_lattice_m": [a_lat / um, b_lat / um]})
+        col = parsed.table()
+        image = np.column_stack([col[f"f_body[1][{k}]"] for k in (26, 27, 28)])
+        box = np.array([lay.x.box, lay.y.box, lay.z.box])
+        com = np.column_stack([col[f"f_body[1][{k}]"] for k in (1, 2, 3)]) + image * box
+        turning = {"t": col["Time"] / units.TIME, "phi": np.array(angles), "rate": -col["f_body[1][15]"] * units.TIME,
+                   "centre": (com - lay.shift) / um}
+    return record, turning
 
 
 def _write_particles_vtk(path: Path, frame: np.ndarray) -> str:
@@ -388,30 +460,84 @@ def _write_particles_vtk(path: Path, frame: np.ndarray) -> str:
     return path.name
 
 
-def _classify(record: RunRecord, parsed: dict, returncode: int, run_dir: Path) -> None:
-    rows, columns = parsed["rows"], parsed["columns"]
-    if len(rows):
-        col = {name: rows[:, i] for i, name in enumerate(columns)}
-        rho_min, rho_max = col["c_rho_min"], col["c_rho_max"]
-        record.diagnostics.update({
-            "steps": int(col["Step"][-1]), "simulated_time_s": col["Time"][-1] / units.TIME,
-            "density_min": float(rho_min.min()), "density_max": float(rho_max.max()),
-            "density_spread": float(np.max(rho_max - rho_min) / rho_max[0]),
-            "lost_atoms": int(col["Atoms"][0] - col["Atoms"][-1])})
-    record.diagnostics["lammps_wall_time_s"] = parsed["wall_time"]
-    nan = bool(len(rows)) and not np.all(np.isfinite(rows))
-    if parsed["halted"] or parsed["lost"] or nan:
-        symptoms = []
-        if parsed["halted"] & 1:
-            symptoms.append(f"density spread past {BLOWUP_DENSITY_SPREAD:g}")
-        if parsed["halted"] & 2 or parsed["lost"]:
-            symptoms.append("lost atoms")
-        if nan:
-            symptoms.append("NaN in thermo output")
-        step = record.diagnostics.get("steps", 0)
-        record.status = "unstable"
-        record.message = f"blow-up detected after step {step}: {', '.join(symptoms)}; no field written"
-        (run_dir / "field.dump").unlink(missing_ok=True)
-    elif returncode != 0 or not parsed["done"]:
-        last = parsed["errors"][-1] if parsed["errors"] else f"lmp exited with status {returncode}"
-        record.status, record.message = "failed", last
+class Sph(Engine, method="sph"):
+    labels = {"field": "SPH (LAMMPS)", "rotation": "SPH (LAMMPS)"}
+    keys = {
+        "sph.smoothing_length": key("float", 2e-6, "Lucy kernel cutoff h [m]", positive),
+        "sph.spacing": key("float", AUTO, "lattice spacing dx [m] (auto: h/3)", positive),
+        "sph.sound_speed_factor": key("float", 10.0, "c0 = factor x the scene's largest velocity",
+                                      (lambda v: v >= 1, ">= 1")),
+        "sph.dt_factor": key("float", 1.0, "time step as a fraction of the stability limit (up to 10 with "
+                             "sph.stress_test)", (lambda v: 0 < v <= 10, "in (0, 1], or (0, 10] with sph.stress_test = true")),
+        "sph.stress_test": key("bool", False, "allow time steps above the stability limit, to see the blow-up "
+                               "detected (stability sweeps)"),
+        "sph.dt": key("float", AUTO, "time step [s] (auto: dt_factor x stability limit)", positive),
+        "sph.wall_treatment": key("str", "calibrated", "calibrated: walls moved in by the measured offset; none: "
+                                  "stock walls", choices=("calibrated", "none")),
+        "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
+                                   "particle, else 3 h, enough for x-invariant flow)", positive),
+        "bench.sph_refinements": key("vector", [1.5, 1.0, 0.75], "bench: SPH spacing and h scaled by these "
+                                     "factors (h/dx kept)", (lambda v: len(v) >= 3 and min(v) > 0, "at least three values > 0")),
+        "stability.dt_factors": key("vector", [0.5, 1.0, 2.0, 4.0, 8.0], "stability sweep: SPH time steps, as "
+                                    "fractions of the stability limit",
+                                    (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 10, "values in (0, 10]")),
+        "stability.sound_speed_factors": key("vector", [5.0, 10.0, 20.0], "stability sweep: c0 / the scene's "
+                                             "largest velocity", (lambda v: len(v) >= 1 and min(v) >= 1, "values >= 1")),
+        "stability.decay_times": key("float", 3.0, "stability sweep: simulated time of each SPH run, in slowest "
+                                     "viscous decay times", positive),
+    }
+
+    def check(self, scene) -> None:
+        """The SPH path's limits, before it starts: resolution of the smallest gap, the time step,
+        the wall calibration's range, and neutral buoyancy (every SPH particle carries the
+        fluid's mass)."""
+        v, given, errors = scene.values, scene.given, []
+        gap, where = scene.smallest_gap
+        dx = spacing(scene)
+        if gap / dx < MIN_ACROSS:
+            name = "sph.spacing" if "sph.spacing" in given else "sph.smoothing_length"
+            errors.append(f"{name} = {v[name]!r}: leaves {gap / dx:.2f} particles across the smallest gap "
+                          f"({where}, {gap:.3g} m), allowed: at least {MIN_ACROSS}")
+        if dx > h(scene):
+            errors.append(f"sph.spacing = {dx!r}: allowed: <= sph.smoothing_length ({h(scene)!r}) so that each "
+                          "particle has neighbours")
+        if not v["sph.stress_test"] and v["sph.dt_factor"] > 1:
+            errors.append(f"sph.dt_factor = {v['sph.dt_factor']!r}: above the stability limit, allowed: in (0, 1] "
+                          "(or set sph.stress_test = true to see the blow-up detected)")
+        if "sph.dt" in given and v["sph.dt"] > dt_limit(scene) and not v["sph.stress_test"]:
+            errors.append(f"sph.dt = {v['sph.dt']!r}: above the stability limit, allowed: <= {dt_limit(scene):.4g} s "
+                          f"(min of 0.125 h/c0, {VISCOUS_ACOUSTIC:g} nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g)); "
+                          "sph.stress_test = true allows it")
+        if periodic_length(scene) < 2 * h(scene) + 2 * SKIN_M:
+            errors.append(f"sph.periodic_length = {periodic_length(scene)!r}: allowed: >= 2 h + 1 um "
+                          "(kernel and neighbour skin)")
+        density = v.get("particle.density", AUTO)
+        if scene.has_particle and density != AUTO and density != v["fluid.density"]:
+            errors.append(f"particle.density = {density!r}: the SPH path models neutrally buoyant particles only, "
+                          f"allowed: auto or {v['fluid.density']!r} (fluid.density)")
+        if errors:
+            raise SceneError(errors)
+        layout(scene)                   # the wall calibration's range
+
+    def run(self, scene, run_dir, np_ranks=1, say=print):
+        runner = {"field": run_field, "rotation": run_rotation}[scene.observable]
+        return runner(scene, run_dir, np_ranks, say)
+
+    def bench_levels(self, scene):
+        return [(f"dx{spacing(scene) * f * 1e6:.3g}um",
+                 {"sph.spacing": spacing(scene) * f, "sph.smoothing_length": h(scene) * f}, spacing(scene) * f)
+                for f in scene["bench.sph_refinements"]]
+
+    def stability_sweep(self, scene):
+        return {"column": ("sph.dt_factor", scene["stability.dt_factors"]),
+                "row": ("sph.sound_speed_factor", scene["stability.sound_speed_factors"]),
+                "fixed": {"sph.stress_test": True, "run.end_time": scene["stability.decay_times"] * scene.decay_time},
+                "note": f"Each run: {scene['stability.decay_times']:g} slowest decay times; a blow-up is detected by "
+                        "the deck's fix halt (fluid density spread past 10% or a lost atom) or NaN in the thermo "
+                        "output. The time step is a multiple of the stability limit min(0.125 h/c0, 2.5 nu/c0^2, "
+                        "0.031 h^2/nu, 0.18 sqrt(h/g)); the sound speed a multiple of the scene's largest velocity."}
+
+    def settings(self, scene) -> dict:
+        return {"spacing": spacing(scene), "sound_speed": sound_speed(scene), "dt": dt(scene),
+                "dt_limit": dt_limit(scene), "periodic_length": periodic_length(scene)}
+

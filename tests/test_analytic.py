@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from comparison import analytic
+from core import analytic
 
 W, H, NU = 20e-6, 10e-6, 1e-6
 
@@ -41,6 +41,10 @@ def test_no_slip_on_every_wall():
             0, 0, W, H, 1.0, NU)
 
 
-def test_body_force_for_reynolds_round_trip():
-    g = analytic.body_force_for_reynolds(50, W, H, NU)
-    assert analytic.reynolds(analytic.duct_mean_velocity(W, H, g, NU), W, H, NU) == pytest.approx(50)
+@pytest.mark.parametrize("width, fanning_re", [(H, 14.227), (2 * H, 15.548)])
+def test_body_force_for_reynolds_matches_shah_and_london(width, fanning_re):
+    """Fully developed laminar duct flow: Fanning friction factor x Re = 14.227 for a square duct
+    and 15.548 for aspect ratio 2 (Shah & London 1978), so g = 2 fRe Re nu^2 / D_h^3."""
+    d_h = 2 * width * H / (width + H)
+    expected = 2 * fanning_re * 50 * NU**2 / d_h**3
+    assert analytic.body_force_for_reynolds(50, width, H, NU) == pytest.approx(expected, rel=2e-4)

@@ -9,12 +9,15 @@ import time
 import numpy as np
 import pytest
 
-from comparison import analytic, bench, rotation
+from comparison import bench, rotation
+from core import analytic
 from foam_cases import case as foam
 from sph_case import case as sph
 from sph_case import walls
-from xcheck.cli import main, run_method
-from tests.conftest import DUCT
+from xcheck import studies
+from xcheck.cli import main
+from xcheck.studies import run_method
+from tests.conftest import DUCT, load
 
 pytestmark = pytest.mark.engine
 FAST_SPH = ["flow.reynolds=5"]          # the demo duct at a lower Re: same grid, a third of the steps
@@ -37,7 +40,7 @@ def test_foam_second_order_convergence(duct, tmp_path):
     errors, lengths = [], []
     for cells in (5, 10, 20):
         scene = duct(f"foam.cells_across={cells}")
-        record, samples = foam.run(scene, tmp_path / str(cells), say=lambda _: None)
+        record, samples = foam.run_field(scene, tmp_path / str(cells), say=lambda _: None)
         y, z = samples["points"].T
         exact = analytic.duct_velocity(y - scene["channel.width"] / 2, z - scene["channel.height"] / 2,
                                        scene["channel.width"], scene["channel.height"], scene.body_force, scene.nu)
@@ -76,10 +79,11 @@ def test_stock_walls_act_wider_than_the_duct(duct, tmp_path):
 
 def test_wall_calibration_reproduces_the_stored_table(tmp_path):
     """One calibration point rerun: the stored offset still describes this LAMMPS build."""
-    scene = walls.calibration_scene(walls.CALIBRATION_H, 3.0)
-    record, samples = sph.run(scene, tmp_path, plates=True, say=lambda _: None)
-    fit = walls.fit_offset(scene, samples)
-    assert fit["offset_m"] == pytest.approx(walls.offset(scene.h, scene.spacing), abs=0.01 * scene.h)
+    scene = studies.calibration_scene(studies.CALIBRATION_H, 3.0)
+    record, samples = sph.run_field(scene, tmp_path, plates=True, say=lambda _: None)
+    fit = studies.fit_offset(scene, samples)
+    h = sph.h(scene)
+    assert fit["offset_m"] == pytest.approx(walls.offset(h, sph.spacing(scene)), abs=0.01 * h)
     assert 0.15 < fit["offset_over_h"] < 0.3          # ~0.2 h, as seen in the probes
 
 
@@ -121,7 +125,7 @@ def test_compare_sph_and_foam_against_series_and_each_other(tmp_path, capsys):
     assert sph_record["ranks"] == 2 and sph_record["diagnostics"]["lost_atoms"] == 0
     assert sph_record["diagnostics"]["density_spread"] < 0.01 and sph_record["diagnostics"]["steady"]
     html = (out / "report.html").read_text()
-    assert "profiles.png" in html and "error_maps.png" in html and (out / "error_maps.png").stat().st_size > 0
+    assert "profiles.png" in html and "error_maps.png" in html
     import pyvista
     mesh = pyvista.read(out / "fields.vtr")
     assert {"u_analytic", "u_sph", "u_foam"} <= set(mesh.point_data.keys())
@@ -138,9 +142,7 @@ SMALL_JEFFERY = ["channel.height=16e-6", "channel.width=8e-6", "channel.length=1
 
 
 def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
-    from xcheck import scene as scenes
-
-    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", SMALL_JEFFERY)
+    scene = load("jeffery_l2.toml", *SMALL_JEFFERY)
     record, _ = run_method(scene, "sph", tmp_path, 2)
     d = record.diagnostics
     assert record.status == "ok" and d["lost_atoms"] == 0
@@ -150,7 +152,7 @@ def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
     assert np.pi <= d["turned_rad"] < 1.1 * np.pi                    # stopped soon after half an orbit
     assert d["simulated_time_s"] < 0.6 * scene.jeffery_period
     assert d["aspect_ratio_lattice"] == pytest.approx(2.0, rel=0.1)
-    assert (tmp_path / "rotation.png").stat().st_size > 0 and not list(tmp_path.glob("*.dump"))
+    assert not list(tmp_path.glob("*.dump"))
     rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
     assert np.all(np.diff(rows[:, 1]) <= 1e-3)                       # the axis turns one way: phi falls
     centres, rate = rotation.rate_curve(rows[:, 1], rows[:, 2])
@@ -173,16 +175,12 @@ def test_stability_sweep_marks_each_run_by_its_symptom(tmp_path):
 
 def test_quasi_static_sphere_turns_at_half_the_shear_rate(tmp_path):
     """A sphere (lambda = 1) at the centre of the cell: torque-free rotation at shear_rate / 2."""
-    from xcheck import scene as scenes
-
-    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", SMALL_JEFFERY + [
-        "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]", "foam.orientations=3", "foam.surface_level=2",
-        "foam.cells_across=16"])
+    scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
+                 "foam.orientations=3", "foam.surface_level=2", "foam.cells_across=16")
     record, curve = run_method(scene, "foam", tmp_path)
     assert record.status == "ok" and all(q["mesh_ok"] for q in record.diagnostics["mesh_quality"])
     np.testing.assert_allclose(curve["rate"], scene["flow.shear_rate"] / 2, rtol=0.01)
     assert record.errors["period"] == pytest.approx(0, abs=0.01)       # Jeffery at lambda = 1: 4 pi / shear
-    assert (tmp_path / "rotation.png").stat().st_size > 0
 
 
 def test_overset_component_that_would_reach_a_cyclic_patch_is_refused(capsys):
@@ -193,23 +191,25 @@ def test_overset_component_that_would_reach_a_cyclic_patch_is_refused(capsys):
     err = capsys.readouterr().err
     assert code == 2 and "channel.length = 1.6e-05" in err and "cyclic patches xlo/xhi" in err
     assert main(["run", str(DUCT), "--method", "overset"]) == 2
-    assert "not for flow.kind = 'duct'" in capsys.readouterr().err
+    assert "method 'overset': not for flow.kind = 'duct', allowed: foam, sph" in capsys.readouterr().err
 
 
 def test_overset_free_spheroid_turns_at_jeffery_rate(tmp_path):
-    """A tiny real overset run, 0.08 of an orbit: past its start-up kick the free body's spin
-    follows Jeffery's rate at its orientation (with a component margin of 1.5 cells instead of 3
-    it turned at half of it)."""
-    from xcheck import scene as scenes
-
-    scene = scenes.load(DUCT.parent / "jeffery_l2.toml", ["run.end_time=3.6e-5"])
+    """A tiny real overset run, 0.08 of an orbit from Jeffery's spin at phi = 0: past its start-up
+    kick the free body's spin follows Jeffery's rate at its orientation, which rises as it turns,
+    well above the start spin that a body no fluid torque acted on would keep (with a component
+    margin of 1.5 cells instead of 3 it turned at half Jeffery's rate)."""
+    scene = load("jeffery_l2.toml", "run.end_time=3.6e-5")
     record, _ = run_method(scene, "overset", tmp_path, 2)
-    assert record.status == "ok" and record.diagnostics["mesh_quality"]["mesh_ok"]
+    assert record.status == "ok" and record.diagnostics["mesh_quality"]["geometry_ok"]
     rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
     t, phi, rate = rows.T
     late = t > 15e-6
     jeffery = np.abs(analytic.jeffery_rate(phi[late], scene.aspect_ratio, scene["flow.shear_rate"]))
-    assert np.mean(np.abs(rate[late])) / np.mean(jeffery) == pytest.approx(1, abs=0.2)
+    coasting = scene["flow.shear_rate"] / (scene.aspect_ratio**2 + 1)
+    measured = np.mean(np.abs(rate[late]))
+    assert measured / np.mean(jeffery) == pytest.approx(1, abs=0.1)
+    assert measured > 1.3 * coasting
     assert np.all(np.diff(phi) < 0)                               # it turns with the shear
     folders = [tmp_path / "case", *(tmp_path / "case").glob("processor*")]
     written = {p.name for folder in folders for p in folder.iterdir() if p.name[0].isdigit()}

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from comparison import analytic, rotation
+from comparison import rotation
+from core import analytic, orientation
 
 
 def quaternion(axis, angle):
@@ -29,7 +30,12 @@ def test_major_axis_angle_ignores_the_roll_about_the_axis(major, inertia):
     angles = np.linspace(0, 3 * np.pi, 50)
     quats = np.array([multiply(quaternion([0, 1, 0], a), multiply(quaternion([1, 0, 0], 1.3 * a), to_x))
                       for a in angles])
-    phi = rotation.flow_gradient_angle(rotation.major_axis(quats, inertia))
+    phi = orientation.flow_gradient_angle(orientation.major_axis(quats, inertia))
+    np.testing.assert_allclose(phi, -angles, atol=1e-9)      # turning about +y lowers phi
+    # fed in pieces, continuing from the last angle (as the SPH watcher reads its log)
+    axes = orientation.major_axis(quats, inertia)
+    first = orientation.flow_gradient_angle(axes[:20])
+    phi = np.r_[first, orientation.flow_gradient_angle(axes[20:], first[-1])]
     np.testing.assert_allclose(phi, -angles, atol=1e-9)      # turning about +y lowers phi
 
 
@@ -79,25 +85,23 @@ def test_grid_convergence_recovers_order_and_limit():
 
 
 def test_rotation_report_aligns_both_methods_on_the_angle(tmp_path):
-    from comparison import report
-    from xcheck import scene as scenes
-    from xcheck.record import RunRecord
-    from tests.conftest import DUCT
+    from core.record import RunRecord
+    from tests.conftest import load
 
-    scene = scenes.load(DUCT.parent / "jeffery_l3.toml")
+    scene = load("jeffery_l3.toml")
     lam, gamma = scene.aspect_ratio, scene["flow.shear_rate"]
     phi_sph, phi_foam = np.linspace(0, np.pi, 36, endpoint=False), np.linspace(0, np.pi, 13, endpoint=False)
     exact = lambda phi: np.abs(analytic.jeffery_rate(phi, lam, gamma))          # noqa: E731
     results = {"foam": (RunRecord(method="foam"), {"phi": phi_foam, "rate": exact(phi_foam),
-                                                   "period_s": scene.jeffery_period}),
+                                                   "period_s": scene.jeffery_period, "free": False}),
                "sph": (RunRecord(method="sph"), {"phi": phi_sph, "rate": 1.1 * exact(phi_sph),
-                                                 "period_s": scene.jeffery_period / 1.1})}
-    summary = report.write(scene, results, tmp_path)
+                                                 "period_s": scene.jeffery_period / 1.1, "free": True})}
+    summary = scene.report(results, {"foam": "quasi-static", "sph": "SPH"}, tmp_path)
     c = summary["comparison"]
     assert c["sph_vs_foam"]["period"] == pytest.approx(1 / 1.1 - 1)
     assert c["sph_vs_foam"]["rate_l2"] == pytest.approx(0.1, rel=0.05)      # interpolated on foam's angles
     assert c["foam_vs_jeffery"]["period"] == pytest.approx(0)
-    assert (tmp_path / "rotation.png").stat().st_size > 0 and "sph vs foam" in (tmp_path / "report.html").read_text()
+    assert "sph vs foam" in (tmp_path / "report.html").read_text()
 
 
 def test_two_level_grid_convergence_assumes_the_formal_order():

@@ -1,15 +1,20 @@
 """Scene validation: every bad value gives one line naming the key, the value and what is allowed."""
+import re
+
 import pytest
 
-from xcheck import scene as scenes
+import xcheck
+from core import engine, scene as scenes
 from xcheck.cli import main
-from tests.conftest import DUCT
+from tests.conftest import DUCT, ROOT, load
 
 
-def errors_of(*overrides):
-    with pytest.raises(scenes.SceneError) as caught:
-        scenes.load(DUCT, list(overrides))
-    return caught.value.lines
+def errors_of(*overrides, methods=()):
+    """The lines of a scene's refusal: at load, or from the named engines' checks."""
+    with pytest.raises(scenes.InputError) as caught:
+        engine.check(xcheck.load(DUCT, list(overrides)), methods)
+    error = caught.value
+    return error.lines if isinstance(error, scenes.SceneError) else str(error).splitlines()
 
 
 @pytest.mark.parametrize("override, key, value, allowed", [
@@ -17,7 +22,6 @@ def errors_of(*overrides):
     ("channel.height=0", "channel.height", "0", "> 0"),
     ("flow.reynolds=5000", "flow.reynolds", "5000", "laminar"),
     ("flow.reynolds=0", "flow.reynolds", "0", "laminar"),
-    ("sph.dt_factor=1.5", "sph.dt_factor", "1.5", "(0, 1]"),
     ("sph.dt_factor=20", "sph.dt_factor", "20", "(0, 1]"),
     ("sph.stress_test=1", "sph.stress_test", "1", "true or false"),
     ("foam.cells_across=2", "foam.cells_across", "2", ">= 3"),
@@ -30,7 +34,8 @@ def errors_of(*overrides):
     ("overset.relaxation=1.5", "overset.relaxation", "1.5", "(0, 1]"),
     ("overset.step=0.5", "overset.step", "0.5", "(0, 0.1]"),
     ("compare.methods=['foam', 'lbm']", "compare.methods", "lbm", "overset"),
-    ("compare.methods=['overset']", "compare.methods", "overset", "couette"),
+    ("compare.methods=['overset']", "compare.methods", "overset", "allowed: foam, sph"),
+    ("run.half_orbits=2", "run.half_orbits", "2", "not used by flow.kind = 'duct'"),
 ])
 def test_bad_value_names_key_value_and_allowed(override, key, value, allowed):
     lines = errors_of(override)
@@ -48,33 +53,47 @@ def test_unknown_section_is_refused():
     assert "unknown key" in line and "known sections" in line
 
 
+@pytest.mark.parametrize("override, allowed", [("sph.dt_factor=1.5", "(0, 1]"),
+                                               ("foam.cells_across=2", ">= 3")])
+def test_engine_limits_are_checked_before_the_engine_starts(override, allowed):
+    [line] = errors_of(override, methods=["sph", "foam"])
+    assert line.startswith(override.split("=")[0]) and allowed in line
+
+
 def test_time_step_above_the_stability_limit():
-    scene = scenes.load(DUCT)
-    [line] = errors_of(f"sph.dt={scene.dt_limit * 1.01}")
-    assert line.startswith("sph.dt") and "stability limit" in line and f"{scene.dt_limit:.4g}" in line
-    assert scenes.load(DUCT, [f"sph.dt={scene.dt_limit * 0.99}"]).dt < scene.dt_limit
+    from sph_case import case as sph
+
+    limit = sph.dt_limit(xcheck.load(DUCT))
+    [line] = errors_of(f"sph.dt={limit * 1.01}", methods=["sph"])
+    assert line.startswith("sph.dt") and "stability limit" in line and f"{limit:.4g}" in line
+    assert sph.dt(xcheck.load(DUCT, [f"sph.dt={limit * 0.99}"])) < limit
+    engine.check(xcheck.load(DUCT, [f"sph.dt={limit * 1.01}"]), ["foam"])     # only SPH judges it
 
 
 def test_resolution_below_three_particles_across():
-    [line] = errors_of("sph.spacing=4e-6", "sph.smoothing_length=4e-6")
+    [line] = errors_of("sph.spacing=4e-6", "sph.smoothing_length=4e-6", methods=["sph"])
     assert line.startswith("sph.spacing = 4e-06") and "2.50 particles" in line and "at least 3" in line
 
 
+def test_duct_with_a_particle_is_refused_until_duct_particles_exist():
+    """A new user's duct scene with a particle once ran as a particle-free duct and said ok."""
+    lines = errors_of("particle.semi_axes=[3e-6,1e-6,1e-6]", "particle.center=[20e-6,10e-6,5e-6]")
+    assert len(lines) == 1 and lines[0].startswith("particle.center = [2e-05, 1e-05, 5e-06]")
+    assert "a particle in duct flow is not built yet" in lines[0]
+
+
 def test_particle_that_does_not_fit():
-    [line] = errors_of("particle.semi_axes=[4e-6, 2e-6, 2e-6]", "particle.center=[20e-6, 10e-6, 1e-6]")
-    assert line.startswith("particle.center") and "does not fit along z" in line
+    with pytest.raises(scenes.SceneError) as caught:
+        load("jeffery_l3.toml", "particle.semi_axes=[4e-6, 2e-6, 2e-6]", "particle.center=[20e-6, 1e-6, 12e-6]")
+    [line] = caught.value.lines
+    assert line.startswith("particle.center") and "does not fit along x" in line
 
 
 def test_particle_must_be_prolate_and_complete():
-    [line] = errors_of("particle.semi_axes=[1e-6, 2e-6, 2e-6]", "particle.center=[20e-6, 10e-6, 5e-6]")
+    with pytest.raises(scenes.SceneError) as caught:
+        load("jeffery_l3.toml", "particle.semi_axes=[1e-6, 2e-6, 2e-6]")
+    [line] = caught.value.lines
     assert line.startswith("particle.semi_axes") and "prolate" in line
-    [line] = errors_of("particle.semi_axes=[2e-6, 1e-6, 1e-6]")
-    assert "particle.center" in line
-
-
-def test_particle_gap_below_three_particles():
-    [line] = errors_of("particle.semi_axes=[2e-6, 1e-6, 1e-6]", "particle.center=[20e-6, 10e-6, 2.5e-6]")
-    assert "particles across the smallest gap (particle.center" in line
 
 
 def test_exactly_one_of_reynolds_and_body_force():
@@ -101,10 +120,12 @@ def test_all_bad_values_reported_together():
 
 
 def test_set_overrides_any_key_with_toml_values():
-    scene = scenes.load(DUCT, ["channel.width=30e-6", "sph.wall_treatment=none", "outputs.write=[]"])
+    from foam_cases import case as foam
+
+    scene = xcheck.load(DUCT, ["channel.width=30e-6", "sph.wall_treatment=none", "outputs.write=[]"])
     assert scene["channel.width"] == 30e-6 and scene["sph.wall_treatment"] == "none"
     assert scene["outputs.write"] == []
-    assert scene.foam_cells() == (60, 20)
+    assert foam.cells(scene) == (60, 20)
 
 
 def test_set_needs_key_equals_value():
@@ -114,8 +135,11 @@ def test_set_needs_key_equals_value():
 
 
 def test_reynolds_sets_the_body_force():
-    scene = scenes.load(DUCT, ["flow.reynolds=25"])
-    assert scene.reynolds == pytest.approx(25, rel=1e-10)
+    """The duct demo's body force against the square-and-wide-duct series value computed by hand
+    (Shah & London's fRe = 15.548 at aspect ratio 2, nu = 1e-6, D_h = 13.33 um)."""
+    scene = xcheck.load(DUCT, ["flow.reynolds=25"])
+    d_h = 2 * 20e-6 * 10e-6 / 30e-6
+    assert scene.body_force == pytest.approx(2 * 15.548 * 25 * 1e-12 / d_h**3, rel=2e-4)
 
 
 def test_cli_bad_input_one_line_exit_2_and_no_engine(tmp_path, capsys):
@@ -138,16 +162,18 @@ def test_cli_spacing_outside_wall_calibration(capsys, tmp_path):
     assert "calibrated range" in err[0]
 
 
-def test_schema_table_lists_every_key():
-    table = scenes.schema_table()
-    assert all(f"`{key}`" in table for key in scenes.SCHEMA)
+def test_readme_schema_table_is_the_schema():
+    """The README's key table is what `xcheck schema` prints (regenerate it when a key changes)."""
+    readme = (ROOT / "README.md").read_text()
+    table = re.search(r"^\| key \| default .*?(?=\n\n)", readme, re.S | re.M)
+    assert table and table[0].strip() == scenes.schema_table()
 
 
 JEFFERY = DUCT.parent / "jeffery_l3.toml"
 
 
 def test_couette_scene_derives_jeffery_quantities():
-    scene = scenes.load(JEFFERY)
+    scene = xcheck.load(JEFFERY)
     assert scene.reynolds == pytest.approx(0.3, rel=1e-4)               # Re_p = shear_rate a^2 / nu
     assert scene.u_max == pytest.approx(14815.0 * 12e-6)                  # plate speed
     assert scene.jeffery_period == pytest.approx(2 * 3.141592653589793 / 14815.0 * (3 + 1 / 3))
@@ -155,17 +181,21 @@ def test_couette_scene_derives_jeffery_quantities():
 
 def test_couette_needs_a_shear_rate_and_no_duct_drive():
     with pytest.raises(scenes.SceneError) as caught:
-        scenes.load(JEFFERY, ["flow.reynolds=10"])
-    assert caught.value.lines == ["flow.reynolds = 10.0: not used by flow.kind = 'couette' (give flow.shear_rate)"]
+        xcheck.load(JEFFERY, ["flow.reynolds=10"])
+    assert caught.value.lines == ["flow.reynolds = 10.0: not used by flow.kind = 'couette'"]
     [line] = errors_of("flow.shear_rate=100")
-    assert line.startswith("flow.shear_rate = 100") and "only for flow.kind = 'couette'" in line
+    assert line.startswith("flow.shear_rate = 100") and "not used by flow.kind = 'duct'" in line
 
 
 def test_tumbling_particle_must_clear_the_plates():
+    scene = xcheck.load(JEFFERY, ["particle.center=[10e-6, 6e-6, 5e-6]"])
     with pytest.raises(scenes.SceneError) as caught:
-        scenes.load(JEFFERY, ["particle.center=[10e-6, 6e-6, 5e-6]"])
+        engine.check(scene, ["sph"])
     [line] = caught.value.lines
     assert "particles across the smallest gap (particle.center" in line
+    with pytest.raises(scenes.SceneError) as caught:
+        xcheck.load(JEFFERY, ["particle.center=[10e-6, 6e-6, 4e-6]"])
+    assert "would cut a plate" in caught.value.lines[0]
 
 
 def test_sph_refuses_a_particle_that_is_not_neutrally_buoyant(tmp_path, capsys):

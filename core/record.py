@@ -1,4 +1,5 @@
-"""Run directories and the result record (`summary.json`) every command writes.
+"""Run directories, the result record (`summary.json`) every command writes, and the one mapping
+of an engine run's outcome to its status.
 
 A run directory is never overwritten: `new_run_dir` refuses a non-empty one. A run that
 crashes or is interrupted keeps its logs, and its summary says so (`status`).
@@ -8,15 +9,29 @@ from __future__ import annotations
 import json
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-STATUSES = ("ok", "unstable", "failed", "interrupted")
+STATUSES = ("ok", "unstable", "failed", "interrupted")       # in rising severity
+EXIT_CODES = {"ok": 0, "unstable": 1, "failed": 1, "interrupted": 130}
 
 
 class RunDirError(RuntimeError):
     pass
+
+
+class Unstable(RuntimeError):
+    """An engine detected a blow-up (its symptom is the message)."""
+
+
+class Failed(RuntimeError):
+    """An engine command failed (its fatal line is the message)."""
+
+
+def worst(statuses) -> str:
+    return max(statuses, key=STATUSES.index)
 
 
 def new_run_dir(out: str | Path | None, default_parent: str | Path, stem: str) -> Path:
@@ -43,18 +58,35 @@ def new_run_dir(out: str | Path | None, default_parent: str | Path, stem: str) -
 @dataclass
 class RunRecord:
     """What one engine run produced: its status, cost and diagnostics, in SI units."""
-    method: str                       # sph | foam
+    method: str                       # sph | foam | overset | ...
     status: str = "ok"
     message: str = ""
     wall_time_s: float = math.nan
     ranks: int = 1
     counts: dict[str, int] = field(default_factory=dict)      # atoms, cells, ...
     diagnostics: dict[str, Any] = field(default_factory=dict)
-    errors: dict[str, float] = field(default_factory=dict)     # vs analytic, relative
+    errors: dict[str, float] = field(default_factory=dict)     # vs the reference, relative
     files: dict[str, str] = field(default_factory=dict)        # logs, decks, VTK, relative to run dir
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@contextmanager
+def outcome(record: RunRecord):
+    """Time an engine run and map how it ended to the record's status: Unstable -> unstable,
+    Failed or a missing binary/file -> failed, Ctrl-C or SIGTERM -> interrupted (logs kept)."""
+    start = time.perf_counter()
+    try:
+        yield record
+    except Unstable as error:
+        record.status, record.message = "unstable", str(error)
+    except (Failed, FileNotFoundError) as error:
+        record.status, record.message = "failed", str(error)
+    except KeyboardInterrupt:
+        record.status, record.message = "interrupted", "interrupted by the user; logs kept"
+    finally:
+        record.wall_time_s = time.perf_counter() - start
 
 
 def _clean(value):
@@ -65,8 +97,8 @@ def _clean(value):
         return {str(k): _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
-    if hasattr(value, "item"):            # numpy scalars
-        return _clean(value.item())
+    if hasattr(value, "tolist"):          # numpy arrays and scalars
+        return _clean(value.tolist())
     return value
 
 

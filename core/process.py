@@ -1,0 +1,70 @@
+"""The one process runner for every external command (lmp, each OpenFOAM utility and solver).
+
+`run` starts the command in its working folder with stdout and stderr in a log file, hands a
+watcher the lines a log has gained since its last look (`LogTail`: only the new bytes are read,
+so watching costs the same at any run length), and always terminates the child on the way out:
+an exception in the watcher, Ctrl-C or SIGTERM never leaves an engine running.
+"""
+from __future__ import annotations
+
+import subprocess
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+TERMINATE_GRACE_S = 10.0
+
+
+class LogTail:
+    """Complete lines a growing text file has gained since the last `lines()` call."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.offset = 0
+        self.partial = ""
+
+    def lines(self, final: bool = False) -> list[str]:
+        """New complete lines; `final` also returns an unterminated last line."""
+        if self.path.exists():
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+            self.offset += len(data)
+            self.partial += data.decode(errors="replace")
+        lines = self.partial.split("\n")
+        self.partial = "" if final else lines.pop()
+        return [line for line in lines if line or not final]
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=TERMINATE_GRACE_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run(command: Sequence[str], cwd: Path, log: str, *, env: dict | None = None,
+        watch: Callable[[list[str]], None] | None = None, watch_log: str | None = None,
+        poll_s: float = 0.5) -> int:
+    """Run `command` in `cwd`, output to cwd/log; return its exit status.
+
+    `watch(lines)` gets the new lines of cwd/watch_log (default: the log) every `poll_s` and once
+    more after the child exits; whatever it raises ends the run (the child is terminated first).
+    """
+    cwd = Path(cwd)
+    tail = LogTail(cwd / (watch_log or log))
+    with open(cwd / log, "w") as out:
+        proc = subprocess.Popen(list(command), cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env)
+        try:
+            while proc.poll() is None:
+                time.sleep(poll_s)
+                if watch is not None:
+                    watch(tail.lines())
+            if watch is not None:
+                watch(tail.lines(final=True))
+        finally:
+            _stop(proc)
+    return proc.returncode

@@ -1,0 +1,169 @@
+"""The shape of the code: data flows one way, no module outside a scenario tests the flow kind,
+a new scenario and a new engine are each one registration, and an installed wheel carries every
+deck and case template."""
+import ast
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import xcheck
+from core import engine as engines, scene as scenes
+from core.record import RunRecord, outcome, write_summary
+from xcheck.cli import main
+from tests.conftest import ROOT
+
+LAYERS = {"core": 0, "sph_case": 1, "foam_cases": 1, "meshes": 1, "comparison": 2, "xcheck": 3}
+ENGINE_PACKAGES = ("sph_case", "foam_cases")
+SCENARIO_MODULES = {"comparison/duct.py", "comparison/couette.py"}
+
+
+def project_imports():
+    """(importing file, imported top-level project package) for every import in the project."""
+    for package in LAYERS:
+        for path in (ROOT / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+                for name in names:
+                    if name.split(".")[0] in LAYERS:
+                        yield path.relative_to(ROOT), name.split(".")[0]
+
+
+def test_imports_flow_down_the_layers_and_engines_stay_apart():
+    upward = [(str(f), to) for f, to in project_imports()
+              if LAYERS[to] > LAYERS[f.parts[0]] or (to in ENGINE_PACKAGES + ("meshes",) and LAYERS[f.parts[0]] == 1
+                                                       and to != f.parts[0] and to != "meshes")]
+    assert upward == []
+
+
+def test_nothing_outside_the_scenario_modules_tests_the_flow_kind():
+    kinds = set(scenes.KINDS)
+    found = []
+    for package in LAYERS:
+        for path in (ROOT / package).rglob("*.py"):
+            if str(path.relative_to(ROOT)) in SCENARIO_MODULES:
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                compared = isinstance(node, ast.Compare) and any(
+                    isinstance(c, ast.Constant) and c.value in kinds for c in [node.left, *node.comparators])
+                subscripted = isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant) \
+                    and node.slice.value == "flow.kind" and getattr(node.value, "id", "") != "SCHEMA"
+                attribute = isinstance(node, ast.Attribute) and node.attr in kinds
+                if compared or subscripted or attribute:
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert found == []
+
+
+# --- a stub scenario and a stub engine, each registered by its class alone -----------------------------
+@pytest.fixture
+def stub():
+    """A scenario whose answer is a number and an engine that converges to it at second order;
+    neither touches any other module. Unregistered afterwards."""
+    before = (dict(scenes.SCHEMA), dict(scenes.KINDS), list(scenes.METHODS), dict(engines.ENGINES))
+
+    class Target(scenes.Scene, kind="target"):
+        doc = "a number to hit (test stub)"
+        observable = "number"
+        walls = ("z",)
+        keys = {"flow.target": scenes.key("float", None, "target: the exact answer", scenes.positive)}
+        u_max = decay_time = reynolds = 1.0
+        error_name, stability_error = "relative error", "relative"
+
+        def auto_end_time(self):
+            return 1.0
+
+        def judge(self, record, raw, run_dir, label):
+            record.errors["relative"] = abs(raw["value"] / self["flow.target"] - 1)
+            return raw["value"], f"value {raw['value']:.6g}"
+
+        def bench_row(self, record):
+            return {"error": record.errors.get("relative")}
+
+        def bench_convergence(self, rows):
+            from comparison.bench import observed_order
+            return {"observed_order": {"counter": observed_order([r["resolution_m"] for r in rows],
+                                                                 [r["error"] for r in rows])}}
+
+        def bench_text(self, convergence, labels):
+            return f"<p>order {convergence['observed_order']['counter']:.2f}</p>"
+
+        def report(self, results, labels, run_dir):
+            summary = {"command": "compare", "status": "ok", "values": {m: v for m, (_, v) in results.items()}}
+            (run_dir / "report.html").write_text("<p>stub</p>")
+            write_summary(run_dir, summary)
+            return summary
+
+    class Counter(engines.Engine, method="counter"):
+        labels = {"number": "a counter"}
+        keys = {"counter.cells": scenes.key("int", 8, "counter: resolution", (lambda v: v >= 2, ">= 2")),
+                "bench.counter_cells": scenes.key("vector", [4, 8, 16], "bench: counter resolutions")}
+
+        def run(self, scene, run_dir, np_ranks=1, say=print):
+            record = RunRecord(method="counter", counts={"cells": scene["counter.cells"]})
+            with outcome(record):
+                value = scene["flow.target"] * (1 + 1 / scene["counter.cells"] ** 2)
+            return record, {"value": value}
+
+        def bench_levels(self, scene):
+            return [(f"n{int(n)}", {"counter.cells": int(n)}, 1 / n) for n in scene["bench.counter_cells"]]
+
+    yield
+    scenes.SCHEMA.clear(), scenes.SCHEMA.update(before[0])
+    scenes.KINDS.clear(), scenes.KINDS.update(before[1])
+    scenes.METHODS[:] = before[2]
+    engines.ENGINES.clear(), engines.ENGINES.update(before[3])
+
+
+def test_a_new_scenario_and_engine_run_through_run_compare_and_bench(stub, tmp_path):
+    scene_file = tmp_path / "target.toml"
+    scene_file.write_text('[channel]\nwidth = 1e-5\nheight = 1e-5\nlength = 1e-5\n[flow]\nkind = "target"\n'
+                          'target = 2.0\n[compare]\nmethods = ["counter"]\n')
+    assert main(["run", str(scene_file), "--method", "counter", "--out", str(tmp_path / "run")]) == 0
+    record = json.loads((tmp_path / "run/summary.json").read_text())["record"]
+    assert record["errors"]["relative"] == pytest.approx(1 / 64)
+    assert main(["compare", str(scene_file), "--out", str(tmp_path / "compare")]) == 0
+    assert json.loads((tmp_path / "compare/summary.json").read_text())["values"]["counter"] == pytest.approx(2 / 64 + 2)
+    assert main(["bench", str(scene_file), "--out", str(tmp_path / "bench")]) == 0
+    bench = json.loads((tmp_path / "bench/summary.json").read_text())
+    assert bench["observed_order"]["counter"] == pytest.approx(2.0, rel=1e-6)
+    assert [r["level"] for r in bench["rows"]] == ["n4", "n8", "n16"]
+    # the engines that do not support the new kind are refused by name
+    assert main(["run", str(scene_file), "--method", "sph"]) == 2
+
+
+def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):
+    scene_file = tmp_path / "target.toml"
+    scene_file.write_text('[channel]\nwidth = 1e-5\nheight = 1e-5\nlength = 1e-5\n[flow]\nkind = "target"\n'
+                          'target = 2.0\n[compare]\nmethods = ["counter"]\n[bench]\ncounter_cells = [4, 1, 16]\n')
+    assert main(["bench", str(scene_file), "--out", str(tmp_path / "bench")]) == 2
+    assert "counter.cells = 1: allowed: >= 2" in capsys.readouterr().err
+    assert not (tmp_path / "bench").exists()
+
+
+# --- packaging ----------------------------------------------------------------------------------------
+def test_a_wheel_carries_every_deck_and_case_template(tmp_path):
+    """Built from a copy of the source, installed into a scratch folder, run from elsewhere: each
+    engine finds every template file that the source tree has."""
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".venv", "results", ".git", "build", "*.egg-info",
+                                                                "__pycache__", ".pytest_cache", "tests"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path / "wheel"), str(source)],
+                   check=True, capture_output=True)
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(tmp_path / "site"),
+                    *map(str, (tmp_path / "wheel").glob("*.whl"))], check=True, capture_output=True)
+    expected = sorted(str(p.relative_to(ROOT)) for package in ("sph_case", "foam_cases")
+                      for p in (ROOT / package).rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc"))
+    probe = ("import sys, pathlib; sys.path.insert(0, sys.argv[1]); import sph_case.case, foam_cases.case; "
+             "site = pathlib.Path(sph_case.case.__file__).parents[1]; print(site); "
+             "print('\\n'.join(str(p.relative_to(site)) for d in ('sph_case', 'foam_cases') "
+             "for p in (site / d).rglob('*') if p.is_file() and p.suffix not in ('.py', '.pyc')))")
+    out = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "site")], cwd=tmp_path, check=True,
+                         capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""}).stdout.split("\n")
+    assert Path(out[0]) == tmp_path / "site"
+    assert sorted(line for line in out[1:] if line) == expected

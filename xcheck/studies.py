@@ -1,0 +1,171 @@
+"""Studies: one run, a comparison, a bench, a stability sweep, the SPH wall calibration.
+
+Each asks the scene's scenario (what to judge, how to report) and the engines (what they can
+run, their levels and sweeps); none of them knows a scenario kind or an engine by name, except
+the wall calibration, which is the SPH engine's own calibration on a problem with an exact
+answer. Every run's scene is checked before the first engine starts.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from comparison import bench as tables
+from comparison import fields
+from core import engine, record as records
+from core.engine import ENGINES
+
+
+def say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def labels(scene, methods) -> dict[str, str]:
+    return {m: ENGINES[m].label(scene) for m in methods}
+
+
+def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
+    """One engine run, judged by the scene's scenario; writes run_dir/summary.json.
+
+    Returns (record, result): the scenario's judged result (a common-grid field, a rotation
+    curve), or None for a run that did not finish.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    eng = ENGINES[method]
+    record, raw = eng.run(scene, run_dir, np_ranks, say=say)
+    result = None
+    if raw is not None:
+        result, line = scene.judge(record, raw, run_dir, eng.label(scene))
+        say(f"{method}: {record.status}, {line}, wall time {record.wall_time_s:.1f} s")
+    else:
+        say(f"{method}: {record.status}: {record.message}")
+    records.write_summary(run_dir, {"command": "run", "method": method, "status": record.status,
+                                    "scene": scene.summary(), "record": record.to_dict()})
+    return record, result
+
+
+def compare(scene, run_dir: Path, np_ranks: int = 1) -> dict:
+    methods = scene["compare.methods"]
+    results = {}
+    for method in methods:
+        results[method] = run_method(scene, method, run_dir / method, np_ranks)
+        if results[method][0].status == "interrupted":
+            break
+    return scene.report(results, labels(scene, results), run_dir)
+
+
+def bench_runs(scene) -> list[tuple[str, str, object, float]]:
+    """(method, level label, scene of that level, resolution length [m]) of every bench run."""
+    return [(method, label, scene.with_values(overrides), length)
+            for method in scene["compare.methods"]
+            for label, overrides, length in ENGINES[method].bench_levels(scene)]
+
+
+def bench(scene, run_dir: Path, np_ranks: int = 1) -> dict:
+    """Error against wall time at every level of every method of compare.methods."""
+    rows = []
+    for method, label, level, length in bench_runs(scene):
+        record, _ = run_method(level, method, run_dir / f"{method}-{label}", np_ranks)
+        rows.append({"method": method, "level": label, "resolution_m": length, "status": record.status,
+                     **scene.bench_row(record), "wall_time_s": record.wall_time_s,
+                     "size": record.counts.get("atoms", record.counts.get("cells"))})
+        if record.status == "interrupted":
+            break
+    return tables.write_bench(scene, rows, labels(scene, scene["compare.methods"]), run_dir)
+
+
+def stability_runs(scene) -> list[tuple[str, dict, float, float, object]]:
+    """(method, sweep, column value, row value, scene) of every run of the methods' sweeps."""
+    runs = []
+    for method in scene["compare.methods"]:
+        sweep = ENGINES[method].stability_sweep(scene)
+        if sweep:
+            (column, xs), (row, ys) = sweep["column"], sweep["row"]
+            runs += [(method, sweep, x, y, scene.with_values({column: x, row: y, **sweep["fixed"]}))
+                     for y in ys for x in xs]
+    return runs
+
+
+def stability(scene, run_dir: Path, np_ranks: int = 1) -> dict:
+    """Every setting of each method's sweep, marked stable or by its detected symptom."""
+    rows, notes = [], {}
+    for method, sweep, x, y, level in stability_runs(scene):
+        (column, _), (row, _) = sweep["column"], sweep["row"]
+        notes[method] = sweep["note"]
+        folder = f"{method}-{column.split('.')[1]}{x:g}-{row.split('.')[1]}{y:g}"
+        record, _ = run_method(level, method, run_dir / folder, np_ranks)
+        d = record.diagnostics
+        error = record.errors.get(scene.stability_error)
+        rows.append({"method": method, "column": column, "x": x, "row": row, "y": y, "dt_s": d.get("dt_s"),
+                     "status": record.status, "symptom": record.message if record.status != "ok" else "",
+                     "steps": d.get("steps", record.counts.get("steps")), "density_spread": d.get("density_spread"),
+                     "lost_atoms": d.get("lost_atoms"), "spin_noise": d.get("spin_noise"),
+                     "error": error if error == error else None, "wall_time_s": record.wall_time_s})
+        if record.status == "interrupted":
+            break
+    return tables.write_stability(scene, rows, labels(scene, notes), notes, run_dir)
+
+
+def check_all(scenes_and_methods) -> None:
+    for scene, methods in scenes_and_methods:
+        engine.check(scene, methods)
+
+
+# --- the SPH wall calibration: plane Poiseuille flow between stock walls ------------------------
+CALIBRATION_RATIOS = (2.0, 3.0, 4.0)    # h/dx
+CALIBRATION_H = 2e-6
+SCALING_CHECK_H = 1.5e-6                # second h at h/dx = 3
+GAP_IN_H = 5.0                          # plate gap in kernel cutoffs
+CENTRE_VELOCITY = 1.0                   # m/s of the calibration flow
+
+
+def calibration_scene(h: float, h_over_dx: float):
+    """Plates 5 h apart as a duct of aspect 100 (its series is plane Poiseuille there), stock walls."""
+    from core.scene import build
+
+    gap, nu = GAP_IN_H * h, 1e-6
+    return build({
+        "channel.width": 100 * gap, "channel.height": gap, "channel.length": 3 * h,
+        "flow.body_force": 8 * nu * CENTRE_VELOCITY / gap**2,
+        "sph.smoothing_length": h, "sph.spacing": h / h_over_dx,
+        "sph.wall_treatment": "none", "run.steady_tolerance": 2e-4,
+    }, f"plates-h{h * 1e6:g}-r{h_over_dx:g}")
+
+
+def fit_offset(scene, samples) -> dict:
+    """Effective wall offset (in m and in h) and viscosity ratio from the plates' velocities."""
+    fit = fields.plane_poiseuille_fit(samples["points"][:, 1], samples["u"], scene["channel.height"],
+                                      scene.body_force, scene.nu)
+    return {**fit, "offset_over_h": fit["offset_m"] / scene["sph.smoothing_length"]}
+
+
+def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
+    """Run the plate calibration at every ratio (and the h-scaling check); store the table."""
+    from sph_case import case as sph, walls
+
+    start = time.perf_counter()
+    points = []
+    for h, ratio in [(CALIBRATION_H, r) for r in CALIBRATION_RATIOS] + [(SCALING_CHECK_H, 3.0)]:
+        scene = calibration_scene(h, ratio)
+        folder = run_dir / scene.name
+        folder.mkdir(parents=True)
+        record, samples = sph.run_field(scene, folder, np_ranks, say=say, plates=True)
+        if record.status != "ok":
+            raise walls.CalibrationError(f"calibration run {scene.name} {record.status}: {record.message}")
+        fit = fit_offset(scene, samples)
+        points.append({"h_m": h, "dx_over_h": 1 / ratio, "h_over_dx": ratio, **fit,
+                       "wall_time_s": record.wall_time_s, "atoms": record.counts["atoms"],
+                       "steps": record.diagnostics["steps"]})
+        say(f"calibration h = {h * 1e6:g} um, h/dx = {ratio:g}: offset {fit['offset_m'] * 1e6:.4f} um "
+            f"= {fit['offset_over_h']:.4f} h, viscosity ratio {fit['viscosity_ratio']:.4f}")
+    table = {"what": "effective no-slip plane of stock LAMMPS fixed-particle walls, outside the "
+                     "mid-plane between fluid and wall layers (plane Poiseuille, parabola fit)",
+             "command": "make calibrate  (xcheck calibrate-walls)",
+             "date": time.strftime("%Y-%m-%d"), "gap_in_h": GAP_IN_H,
+             "centre_velocity_m_s": CENTRE_VELOCITY, "points": points}
+    walls.write_table(table, copy_to=run_dir / "wall_offset.json")
+    records.write_summary(run_dir, {"command": "calibrate-walls", "status": "ok", "table": table,
+                                    "wall_time_s": time.perf_counter() - start})
+    say(f"calibration table: {walls.TABLE}")
+    return table
