@@ -30,7 +30,7 @@ def foam_env() -> dict[str, str]:
 
 def command(args: list[str], case_dir: Path, np_ranks: int = 1) -> list[str]:
     parallel = [FOAM_MPIRUN, "-np", str(np_ranks)] + args + ["-parallel"] if np_ranks > 1 else list(args)
-    return parallel + ["-case", str(case_dir)]
+    return parallel + ["-case", str(Path(case_dir).resolve())]
 
 
 def fatal_line(text: str) -> str:

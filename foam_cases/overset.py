@@ -164,7 +164,7 @@ def mesh(case_dir: Path) -> dict:
     stage(["blockMesh"], case_dir)
     stage(["blockMesh"], component)
     stage(["snappyHexMesh", "-overwrite"], component)
-    stage(["mergeMeshes", str(case_dir), str(component), "-overwrite"], case_dir)
+    stage(["mergeMeshes", str(case_dir.resolve()), str(component.resolve()), "-overwrite"], case_dir)
     stage(["transformPoints", "-scale", "(1e-6 1e-6 1e-6)"], case_dir)
     stage(["topoSet"], case_dir)
     stage(["setFields"], case_dir)

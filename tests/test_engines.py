@@ -57,11 +57,15 @@ def test_foam_parallel_matches_serial(duct, tmp_path):
     np.testing.assert_allclose(parallel, serial, rtol=1e-6)
 
 
-def test_foam_aspect_ratio_three_by_set(duct, tmp_path):
-    record, _ = run_method(duct("channel.width=30e-6", "outputs.write=['foam_vtk']"), "foam", tmp_path)
-    assert record.counts["cells_y"] == 3 * record.counts["cells_z"]
-    assert record.errors["l2"] <= 0.01
-    assert list((tmp_path / "case/VTK").glob("*.vtm")) and not (tmp_path / "velocity.vtr").exists()
+def test_foam_aspect_ratio_three_by_set_into_a_relative_folder(tmp_path, monkeypatch):
+    """Through the CLI with a relative --out (as `make demo` runs): the case folder is found."""
+    monkeypatch.chdir(tmp_path)
+    code = main(["run", str(DUCT), "--method", "foam", "--out", "rel", "--set", "channel.width=30e-6",
+                 "--set", "outputs.write=['foam_vtk']"])
+    record = summary(tmp_path / "rel")["record"]
+    assert code == 0 and record["counts"]["cells_y"] == 3 * record["counts"]["cells_z"]
+    assert record["errors"]["l2"] <= 0.01
+    assert list((tmp_path / "rel/case/VTK").glob("*.vtm")) and not (tmp_path / "rel/velocity.vtr").exists()
 
 
 # --- SPH -------------------------------------------------------------------------------------

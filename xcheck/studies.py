@@ -31,6 +31,7 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
     Returns (record, result): the scenario's judged result (a common-grid field, a rotation
     curve), or None for a run that did not finish.
     """
+    run_dir = Path(run_dir).resolve()           # engines run their commands inside their folders
     run_dir.mkdir(parents=True, exist_ok=True)
     eng = ENGINES[method]
     record, raw = eng.run(scene, run_dir, np_ranks, say=say)
