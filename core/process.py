@@ -8,7 +8,6 @@ an exception in the watcher, Ctrl-C or SIGTERM never leaves an engine running.
 from __future__ import annotations
 
 import subprocess
-import time
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -59,10 +58,13 @@ def run(command: Sequence[str], cwd: Path, log: str, *, env: dict | None = None,
     with open(cwd / log, "w") as out:
         proc = subprocess.Popen(list(command), cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env)
         try:
-            while proc.poll() is None:
-                time.sleep(poll_s)
-                if watch is not None:
-                    watch(tail.lines())
+            while True:
+                try:
+                    proc.wait(timeout=poll_s)      # returns as soon as the child exits
+                    break
+                except subprocess.TimeoutExpired:
+                    if watch is not None:
+                        watch(tail.lines())
             if watch is not None:
                 watch(tail.lines(final=True))
         finally:
