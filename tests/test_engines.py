@@ -1,6 +1,5 @@
 """Tiny real runs of both engines: physics against the duct series and against each other."""
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -9,10 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-import xcheck
+import xcheck  # noqa: F401  (registers the kinds and engines)
 from core import engine as engines, scene as scenes
 from core.record import RunRecord, outcome, write_summary
 from xcheck.cli import main
