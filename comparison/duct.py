@@ -6,7 +6,6 @@ which is resampled onto one common cross-section grid and judged by its relative
 """
 from __future__ import annotations
 
-import html
 from pathlib import Path
 
 import numpy as np
@@ -205,7 +204,7 @@ def _profiles_plot(path: Path, scene, grid, reference, done: dict, labels: dict)
         ax.set_ylabel("u [m/s]")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.suptitle(f"{html.escape(scene.name)}: velocity profiles through the duct centre")
+    fig.suptitle(f"{scene.name}: velocity profiles through the duct centre")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

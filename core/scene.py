@@ -254,7 +254,7 @@ class Scene:
 
     def rules(self) -> list[str]:
         """Cross-key rules of every scene (a particle that is complete, prolate and fits)."""
-        v, errors = self.values, []
+        v = self.values
         if any(k.startswith("particle.") for k in self.given) and not {"particle.semi_axes", "particle.center"} <= set(v):
             return ["particle: a particle needs both particle.semi_axes and particle.center"]
         if self.has_particle:
@@ -267,7 +267,7 @@ class Scene:
                 if not extents[i] < centre[i] < self.sizes[i] - extents[i]:
                     return [f"particle.center = {centre!r}: the particle does not fit along {name}, "
                             f"allowed: {extents[i]:.4g} < {name} < {self.sizes[i] - extents[i]:.4g} m"]
-        return errors
+        return []
 
     def derived(self) -> dict[str, Any]:
         return {"u_max": self.u_max, "reynolds": self.reynolds, "decay_time": self.decay_time,

@@ -81,8 +81,9 @@ def test_overset_divergence_is_detected_from_the_spin():
     assert "divergence" in overset.divergence([1.0, float("nan")], 33333.0)
 
 
-def test_overset_floating_point_exception_is_unstable(tmp_path):
-    """How a solver killed by its floating-point trap is told apart from another failure."""
+def test_overset_log_reader_flags_a_floating_point_trap():
+    """How a solver killed by its floating-point trap is told apart from another failure (a
+    stand-in line: no real sigFpe log could be provoked here)."""
     reader = overset.MotionReader().feed(["#1  Foam::sigFpe::sigHandler(int) at ??:?"])
     assert reader.fpe and not overset.MotionReader().feed(text("overset.log.overPimpleDyMFoam").splitlines()).fpe
 
