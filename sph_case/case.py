@@ -70,6 +70,14 @@ def dt(scene) -> float:
     return scene["sph.dt"] if scene["sph.dt"] != AUTO else scene["sph.dt_factor"] * dt_limit(scene)
 
 
+def deck_viscosity(scene) -> float:
+    """The viscosity the deck is given [Pa s]: the fluid's, divided by the calibrated ratio of
+    Morris' effective to nominal viscosity on this lattice (or as is, uncalibrated)."""
+    if scene["sph.viscosity_treatment"] == "none":
+        return scene["fluid.viscosity"]
+    return scene["fluid.viscosity"] / walls.viscosity_ratio(h(scene), spacing(scene))
+
+
 def periodic_length(scene) -> float:
     if scene["sph.periodic_length"] != AUTO:
         return scene["sph.periodic_length"]
@@ -270,7 +278,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "particle_mass": f"{particle_mass(scene, lay):.10g}",
         "rho0": f"{scene['fluid.density'] * units.DENSITY:.10g}",
         "c0": f"{sound_speed(scene) * units.VELOCITY:.10g}",
-        "mu": f"{scene['fluid.viscosity'] * units.VISCOSITY:.10g}",
+        "mu": f"{deck_viscosity(scene) * units.VISCOSITY:.10g}",
         "h": f"{h(scene) * units.LENGTH:.10g}",
         "skin": f"{NEIGHBOUR_SKIN * h(scene) * units.LENGTH:.10g}",
         "dt": f"{dt(scene) * units.TIME:.10g}",
@@ -278,7 +286,9 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
-             f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls)"]
+             f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls); viscosity "
+             f"{scene['fluid.viscosity']:g} Pa s / {scene['fluid.viscosity'] / deck_viscosity(scene):.4f} "
+             f"({scene['sph.viscosity_treatment']})"]
     lines += [f"variable        {k} index {v}" for k, v in values.items()]
     return "\n".join(lines) + "\n\n"
 
@@ -296,7 +306,9 @@ def _new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -
                        counts={"atoms": lay.atoms, "fluid_atoms": lay.fluid_atoms},
                        files={"deck": deck_name, "log": "log.lammps", "screen": "screen.txt"})
     record.diagnostics.update({"wall_offset_m": lay.offset_um / units.LENGTH, "steps_planned": plan,
-                               "dt_s": dt(scene), "sound_speed_m_s": sound_speed(scene),
+                               "viscosity_ratio_corrected": scene["fluid.viscosity"] / deck_viscosity(scene),
+                               "dt_s": dt(scene), "dt_limit_s": dt_limit(scene), "sound_speed_m_s": sound_speed(scene),
+                               "periodic_length_m": periodic_length(scene),
                                "spacing_m": [lay.x.spacing / units.LENGTH, lay.y.spacing / units.LENGTH,
                                              lay.z.spacing / units.LENGTH]})
     return record
@@ -474,6 +486,9 @@ class Sph(Engine, method="sph"):
         "sph.dt": key("float", AUTO, "time step [s] (auto: dt_factor x stability limit)", positive),
         "sph.wall_treatment": key("str", "calibrated", "calibrated: walls moved in by the measured offset; none: "
                                   "stock walls", choices=("calibrated", "none")),
+        "sph.viscosity_treatment": key("str", "calibrated", "calibrated: the deck's viscosity divided by the "
+                                       "measured effective/nominal ratio of Morris' term at this h/dx; none: as is",
+                                       choices=("calibrated", "none")),
         "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                    "particle, else 3 h, enough for x-invariant flow)", positive),
         "bench.sph_refinements": key("vector", [1.5, 1.0, 0.75], "bench: SPH spacing and h scaled by these "
@@ -536,8 +551,3 @@ class Sph(Engine, method="sph"):
                         "the deck's fix halt (fluid density spread past 10% or a lost atom) or NaN in the thermo "
                         "output. The time step is a multiple of the stability limit min(0.125 h/c0, 2.5 nu/c0^2, "
                         "0.031 h^2/nu, 0.18 sqrt(h/g)); the sound speed a multiple of the scene's largest velocity."}
-
-    def settings(self, scene) -> dict:
-        return {"spacing": spacing(scene), "sound_speed": sound_speed(scene), "dt": dt(scene),
-                "dt_limit": dt_limit(scene), "periodic_length": periodic_length(scene)}
-

@@ -8,6 +8,10 @@ SPH solves the scene's channel and not a wider one.
 delta is measured once, on plane Poiseuille flow between stock walls (`xcheck calibrate-walls`,
 `make calibrate`, a study of its own with an exact answer), as delta = h f(dx/h); this module
 reads and writes the table (`wall_offset.json`). It is never fitted to the run being judged.
+
+The same parabola fit gives the effective viscosity of Morris' term on the lattice, a function
+of h/dx alone (1.031, 1.012, 1.010 at h/dx = 2, 3, 4; 1.012 at h/dx = 3 for a second h). With
+`sph.viscosity_treatment = "calibrated"` the deck's viscosity is divided by it.
 """
 from __future__ import annotations
 
@@ -33,8 +37,17 @@ def _table() -> dict:
 
 
 def offset(h: float, spacing: float) -> float:
-    """Calibrated wall offset [m] for kernel cutoff h and lattice spacing [m]: interpolated in
-    dx/h among the points measured at the table's main h."""
+    """Calibrated wall offset [m] for kernel cutoff h and lattice spacing [m]."""
+    return h * _interpolate("offset_over_h", h, spacing)
+
+
+def viscosity_ratio(h: float, spacing: float) -> float:
+    """Effective / nominal viscosity of the Morris term on the lattice (from the same plates)."""
+    return _interpolate("viscosity_ratio", h, spacing)
+
+
+def _interpolate(quantity: str, h: float, spacing: float) -> float:
+    """A calibrated quantity interpolated in dx/h among the points measured at the table's main h."""
     table = _table()
     main_h = table["points"][0]["h_m"]
     points = sorted((p for p in table["points"] if p["h_m"] == main_h), key=lambda p: p["dx_over_h"])
@@ -44,7 +57,7 @@ def offset(h: float, spacing: float) -> float:
         raise CalibrationError(
             f"sph.spacing = {spacing!r}: h/dx = {h / spacing:.3g} is outside the calibrated range "
             f"{1 / max(ratios):.3g}..{1 / min(ratios):.3g} of sph.wall_treatment = 'calibrated'")
-    return h * float(np.interp(ratio, ratios, [p["offset_over_h"] for p in points]))
+    return float(np.interp(ratio, ratios, [p[quantity] for p in points]))
 
 
 def write_table(table: dict, copy_to: Path | None = None) -> None:

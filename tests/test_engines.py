@@ -123,6 +123,9 @@ def test_compare_sph_and_foam_against_series_and_each_other(tmp_path, capsys):
     c = result["comparison"]
     assert c["foam_vs_analytic"]["l2"] <= 0.01
     assert c["sph_vs_analytic"]["l2"] <= 0.02 and c["sph_vs_foam"]["l2"] <= 0.02
+    # the calibrated Morris viscosity (measured on plane Poiseuille flow): uncalibrated, the SPH
+    # centreline was 0.95% low and the L2 error 1.42%
+    assert abs(c["sph_vs_analytic"]["centreline"]) < 0.005 and c["sph_vs_analytic"]["l2"] < 0.012
     assert result["pass"] is True
     sph_record = result["methods"]["sph"]
     assert sph_record["ranks"] == 2 and sph_record["diagnostics"]["lost_atoms"] == 0

@@ -130,7 +130,7 @@ def calibration_scene(h: float, h_over_dx: float):
         "channel.width": 100 * gap, "channel.height": gap, "channel.length": 3 * h,
         "flow.body_force": 8 * nu * CENTRE_VELOCITY / gap**2,
         "sph.smoothing_length": h, "sph.spacing": h / h_over_dx,
-        "sph.wall_treatment": "none", "run.steady_tolerance": 2e-4,
+        "sph.wall_treatment": "none", "sph.viscosity_treatment": "none", "run.steady_tolerance": 2e-4,
     }, f"plates-h{h * 1e6:g}-r{h_over_dx:g}")
 
 
