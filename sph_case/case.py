@@ -347,6 +347,32 @@ def read_dump(path: Path) -> list[np.ndarray]:
     return frames
 
 
+START_TERMS = 9                 # odd terms of the duct series in the starting profile
+
+
+def start_profile(scene, lay: Layout, plates: bool) -> str:
+    """The duct series, truncated, as a LAMMPS atom-style formula of x, y, z [um] -> u [m/s].
+
+    Summed with its cosines across the shorter side (core.analytic's convention); the plates of
+    the wall calibration take the profile through the duct's centre plane (y periodic)."""
+    um = units.LENGTH
+    width, height = scene["channel.width"], scene["channel.height"]
+    centre = {"y": f"(y-{width / 2 * um + lay.y.shift:.10g})", "z": f"(z-{height / 2 * um + lay.z.shift:.10g})"}
+    if plates:
+        centre["y"] = "0"
+    across, along = ("y", "z") if width <= height else ("z", "y")
+    a, b = min(width, height) / 2 * um, max(width, height) / 2 * um
+    scale = 16 * scene.body_force * (a / um) ** 2 / (scene.nu * math.pi**3)
+    terms = []
+    for n in range(1, 2 * START_TERMS, 2):
+        k = n * math.pi / (2 * a)
+        c = scale * (-1) ** ((n - 1) // 2) / n**3
+        far = f"abs({centre[along]})"
+        terms.append(f"{c:.10g}*(1-exp({k:.10g}*({far}-{b:.10g}))*(1+exp(-{2 * k:.10g}*{far}))"
+                     f"/(1+exp(-{2 * k * b:.10g})))*cos({k:.10g}*{centre[across]})")
+    return '"' + "+".join(terms) + '"'
+
+
 def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False):
     """Steady channel flow; (RunRecord, field observable in scene coordinates, or None)."""
     lay = layout(scene, plates)
@@ -355,7 +381,8 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
     plan.update(sample_every=sample_every, sample_steps=sample_every * (SAMPLE_FRAMES - 1))
     deck = run_dir / "in.channel.lmp"
     extra = {"g": f"{scene.body_force * units.ACCELERATION:.10g}",
-             "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump"}
+             "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump",
+             "start_profile": start_profile(scene, lay, plates)}
     deck.write_text(deck_header(scene, lay, plan, extra) + CHANNEL_DECK.read_text())
     record = _new_record(scene, lay, plan, np_ranks, deck.name)
     dump = run_dir / "field.dump"

@@ -130,6 +130,9 @@ def test_compare_sph_and_foam_against_series_and_each_other(tmp_path, capsys):
     sph_record = result["methods"]["sph"]
     assert sph_record["ranks"] == 2 and sph_record["diagnostics"]["lost_atoms"] == 0
     assert sph_record["diagnostics"]["density_spread"] < 0.01 and sph_record["diagnostics"]["steady"]
+    # started on the analytic profile, steady after the two decay times the check needs (from rest: nine)
+    plan = sph_record["diagnostics"]["steps_planned"]
+    assert sph_record["diagnostics"]["steps"] <= 2 * plan["check_every"] + plan["sample_steps"]
     html = (out / "report.html").read_text()
     assert "profiles.png" in html and "error_maps.png" in html
     import pyvista
