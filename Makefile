@@ -7,6 +7,7 @@
 #   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
 #   make stability SCENE=... [SET=...] SPH stability sweep over time step and sound speed
 #   make calibrate                 re-measure the SPH wall offset (sph_case/wall_offset.json)
+#   make throughput                SPH atom-steps/s of every shipped scene on 1 and 2 ranks
 
 PYTHON ?= python3
 VENV   := .venv
@@ -19,7 +20,7 @@ SETS   := $(foreach s,$(SET),--set $(s))
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup openfoam demo test test-fast compare run bench stability calibrate clean
+.PHONY: setup openfoam demo test test-fast compare run bench stability calibrate throughput clean
 
 setup: $(STAMP) openfoam
 
@@ -58,6 +59,9 @@ stability: setup
 
 calibrate: setup
 	$(BIN)/xcheck calibrate-walls --np 1
+
+throughput: setup
+	$(BIN)/xcheck throughput scenes/*.toml --ranks 1 2
 
 clean:
 	rm -rf $(VENV) *.egg-info

@@ -56,7 +56,7 @@ def write_bench(scene, rows: list[dict], labels: dict, run_dir: Path) -> dict:
     """bench.csv, bench.png (error against wall time, log-log), bench.html; returns the summary."""
     ok = [r for r in rows if r["status"] == "ok" and r["error"] is not None]
     convergence = scene.bench_convergence(ok)
-    _write_csv(run_dir / "bench.csv", rows)
+    write_csv(run_dir / "bench.csv", rows)
     _plot(run_dir / "bench.png", scene, ok, labels, convergence.get("observed_order", {}))
     summary = {"command": "bench", "status": records.worst([r["status"] for r in rows]), "scene": scene.summary(),
                "rows": rows, **convergence, "files": {"table": "bench.csv", "plot": "bench.png", "report": "bench.html"}}
@@ -69,7 +69,7 @@ def write_bench(scene, rows: list[dict], labels: dict, run_dir: Path) -> dict:
     return summary
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
         writer.writeheader()
@@ -102,7 +102,7 @@ def _fmt(value) -> str:
 
 def write_stability(scene, rows: list[dict], labels: dict, notes: dict, run_dir: Path) -> dict:
     """stability.csv and stability.html (one table per method: its two swept settings)."""
-    _write_csv(run_dir / "stability.csv", rows)
+    write_csv(run_dir / "stability.csv", rows)
     tables = "".join(f"<h2>{html.escape(labels[m])}</h2><p>{notes.get(m, '')}</p>"
                      + _stability_table([r for r in rows if r["method"] == m])
                      for m in dict.fromkeys(r["method"] for r in rows))

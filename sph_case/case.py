@@ -373,8 +373,7 @@ def start_profile(scene, lay: Layout, plates: bool) -> str:
     return '"' + "+".join(terms) + '"'
 
 
-def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False):
-    """Steady channel flow; (RunRecord, field observable in scene coordinates, or None)."""
+def write_field_deck(scene, run_dir: Path, plates: bool = False) -> tuple[Path, Layout, dict]:
     lay = layout(scene, plates)
     plan = step_plan(scene, scene.decay_time)
     sample_every = max(1, round(SAMPLE_DECAYS * scene.decay_time / dt(scene) / (SAMPLE_FRAMES - 1)))
@@ -384,6 +383,12 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
              "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump",
              "start_profile": start_profile(scene, lay, plates)}
     deck.write_text(deck_header(scene, lay, plan, extra) + CHANNEL_DECK.read_text())
+    return deck, lay, plan
+
+
+def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False):
+    """Steady channel flow; (RunRecord, field observable in scene coordinates, or None)."""
+    deck, lay, plan = write_field_deck(scene, run_dir, plates)
     record = _new_record(scene, lay, plan, np_ranks, deck.name)
     dump = run_dir / "field.dump"
     seen = [0]
@@ -420,10 +425,7 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
     return record, samples
 
 
-def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """A spheroid turning in the shear of moving plates; (RunRecord, rotation in SI or None):
-    t, phi (major-axis angle in the x-z plane, unwrapped), rate (dphi/dt from the body's angular
-    velocity), centre (unwrapped centre of mass)."""
+def write_rotation_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
     lay = layout(scene)
     plan = step_plan(scene, scene.jeffery_period / ORBIT_SAMPLES * 10)
     um = units.LENGTH
@@ -439,7 +441,16 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
              "plate_speed": f"{scene.wall_speed * units.VELOCITY:.10g}", "stop_file": STOP_FILE}
     deck = run_dir / "in.couette.lmp"
     deck.write_text(deck_header(scene, lay, plan, extra) + COUETTE_DECK.read_text())
+    return deck, lay, plan
+
+
+def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """A spheroid turning in the shear of moving plates; (RunRecord, rotation in SI or None):
+    t, phi (major-axis angle in the x-z plane, unwrapped), rate (dphi/dt from the body's angular
+    velocity), centre (unwrapped centre of mass)."""
+    deck, lay, plan = write_rotation_deck(scene, run_dir)
     record = _new_record(scene, lay, plan, np_ranks, deck.name)
+    um = units.LENGTH
     turn = scene.half_orbits * np.pi
     stop = run_dir / STOP_FILE
     quaternion = [f"f_body[1][{k}]" for k in (10, 11, 12, 13)]
@@ -486,6 +497,38 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
         turning = {"t": col["Time"] / units.TIME, "phi": np.array(angles), "rate": -col["f_body[1][15]"] * units.TIME,
                    "centre": (com - lay.shift) / um}
     return record, turning
+
+
+PROBE = """
+# xcheck throughput probe: pairs inside the kernel against the pairs the neighbour list holds
+compute         inside all coord/atom cutoff ${h}
+compute         inside_sum all reduce sum c_inside
+run             0
+print           "XCHECK pairs inside $(c_inside_sum/2)"
+"""
+LOOP = re.compile(r"Loop time of (\S+) on \d+ procs for (\d+) steps with (\d+) atoms")
+LISTED = re.compile(r"Total # of neighbors = (\d+)")
+INSIDE = re.compile(r"^XCHECK pairs inside (\S+)", re.M)
+
+
+def throughput(scene, run_dir: Path, np_ranks: int = 1, steps: int = 500) -> dict:
+    """Atom-steps per second of the scene's own deck over `steps` steps, and the fraction of the
+    neighbour list's pairs that fall inside the kernel (the rest is the skin's cost)."""
+    writer = {"field": write_field_deck, "rotation": write_rotation_deck}[scene.observable]
+    deck, lay, _ = writer(scene, run_dir)
+    deck.write_text(deck.read_text() + PROBE)
+    overrides = ["-var", "check_every", str(steps), "-var", "max_chunks", "1", "-var", "sample_steps", "0"]
+    rc = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite", *overrides],
+                     run_dir, "screen.txt")
+    text = (run_dir / "log.lammps").read_text(errors="replace")
+    if rc != 0 or not INSIDE.search(text):
+        raise Failed(f"throughput probe of {scene.name} failed (see {run_dir / 'log.lammps'})")
+    seconds, n_steps, atoms = max(((float(t), int(n), int(a)) for t, n, a in LOOP.findall(text)), key=lambda r: r[1])
+    listed, inside = int(LISTED.findall(text)[-1]), float(INSIDE.search(text)[1])
+    (run_dir / "field.dump").unlink(missing_ok=True)
+    return {"scene": scene.name, "ranks": np_ranks, "atoms": atoms, "steps": n_steps, "seconds": seconds,
+            "atom_steps_per_s": n_steps * atoms / seconds, "pairs_listed": listed, "pairs_inside": inside,
+            "inside_fraction": inside / listed, "skin_m": NEIGHBOUR_SKIN * h(scene)}
 
 
 def _write_particles_vtk(path: Path, frame: np.ndarray) -> str:

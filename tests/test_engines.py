@@ -90,6 +90,14 @@ def test_wall_calibration_reproduces_the_stored_table(tmp_path):
     assert 0.15 < fit["offset_over_h"] < 0.3          # ~0.2 h, as seen in the probes
 
 
+def test_throughput_probe_counts_the_skin(duct, tmp_path):
+    """A neighbour skin of 0.25 h lists pairs out to 1.25 h, so about (1/1.25)^3 = 51% of them are
+    inside the kernel."""
+    row = sph.throughput(duct(), tmp_path, 1, steps=50)
+    assert row["steps"] == 50 and row["atoms"] == 7326 and row["atom_steps_per_s"] > 0
+    assert 0.4 < row["inside_fraction"] < 0.65
+
+
 def test_blow_up_is_detected_and_not_written(duct, tmp_path):
     scene = duct("flow.reynolds=50", "sph.stress_test=true", "sph.dt_factor=7.5")
     record, field = run_method(scene, "sph", tmp_path)

@@ -5,6 +5,7 @@
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck calibrate-walls [--np N] [--out DIR]
+    xcheck throughput SCENE.toml... [--ranks 1 2] [--steps N] [--out DIR]
     xcheck schema
 
 Every command validates the scene and checks every run's engine before any engine starts,
@@ -69,6 +70,13 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_throughput(args) -> int:
+    loaded = [xcheck.load(path, args.set) for path in args.scenes]
+    studies.check_all([(scene, ["sph"]) for scene in loaded])
+    studies.throughput(loaded, records.new_run_dir(args.out, RESULTS, "throughput"), args.ranks, args.steps)
+    return 0
+
+
 def cmd_schema(args) -> int:
     print(scenes.schema_table())
     return 0
@@ -99,6 +107,14 @@ def parser() -> argparse.ArgumentParser:
     cal.add_argument("--np", type=int, default=1)
     cal.add_argument("--out")
     cal.set_defaults(func=cmd_calibrate)
+    speed = sub.add_parser("throughput", help="SPH atom-steps per second of each scene on 1 and 2 ranks, and "
+                           "the fraction of listed pairs inside the kernel")
+    speed.add_argument("scenes", nargs="+")
+    speed.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    speed.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    speed.add_argument("--steps", type=int, default=500)
+    speed.add_argument("--out")
+    speed.set_defaults(func=cmd_throughput)
     sub.add_parser("schema", help="print the scene keys as a Markdown table").set_defaults(func=cmd_schema)
     return top
 

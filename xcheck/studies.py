@@ -113,6 +113,25 @@ def check_all(scenes_and_methods) -> None:
         engine.check(scene, methods)
 
 
+def throughput(scenes_, run_dir: Path, ranks=(1, 2), steps: int = 500) -> list[dict]:
+    """SPH atom-steps per second of each scene on each rank count, and the neighbour skin's cost."""
+    from sph_case import case as sph
+
+    rows = []
+    for scene in scenes_:
+        for np_ranks in ranks:
+            folder = run_dir / f"{scene.name}-np{np_ranks}"
+            folder.mkdir(parents=True)
+            row = sph.throughput(scene, folder, np_ranks, steps)
+            rows.append(row)
+            say(f"throughput {scene.name}, {np_ranks} rank(s): {row['atoms']} atoms, "
+                f"{row['atom_steps_per_s'] / 1e6:.2f} M atom-steps/s, {row['inside_fraction']:.1%} of listed pairs "
+                "inside the kernel")
+    tables.write_csv(run_dir / "throughput.csv", rows)
+    records.write_summary(run_dir, {"command": "throughput", "status": "ok", "rows": rows})
+    return rows
+
+
 # --- the SPH wall calibration: plane Poiseuille flow between stock walls ------------------------
 CALIBRATION_RATIOS = (2.0, 3.0, 4.0)    # h/dx
 CALIBRATION_H = 2e-6
