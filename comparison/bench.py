@@ -54,8 +54,8 @@ def grid_convergence(lengths, values, formal_order: float = 2.0) -> dict:
 
 def write_bench(scene, rows: list[dict], labels: dict, run_dir: Path) -> dict:
     """bench.csv, bench.png (error against wall time, log-log), bench.html; returns the summary."""
+    convergence = scene.bench_convergence([r for r in rows if r["status"] == "ok"])   # may fill in errors
     ok = [r for r in rows if r["status"] == "ok" and r["error"] is not None]
-    convergence = scene.bench_convergence(ok)
     write_csv(run_dir / "bench.csv", rows)
     _plot(run_dir / "bench.png", scene, ok, labels, convergence.get("observed_order", {}))
     summary = {"command": "bench", "status": records.worst([r["status"] for r in rows]), "scene": scene.summary(),

@@ -19,7 +19,7 @@ END_DECAY_TIMES = 40        # automatic run.end_time
 
 
 class Duct(Scene, kind="duct"):
-    doc = "body-force-driven duct, walls at y and z, periodic in x (no particle yet)"
+    doc = "body-force-driven duct, walls at y and z, periodic in x, no particle"
     observable = "field"
     walls = ("y", "z")
     keys = {
@@ -37,17 +37,20 @@ class Duct(Scene, kind="duct"):
 
     # --- rules and derived scales ----------------------------------------------------------
     def rules(self) -> list[str]:
-        v = self.values
         particle = sorted(k for k in self.given if k.startswith("particle."))
         if particle:
-            return [f"{particle[0]} = {v.get(particle[0])!r}: a particle in duct flow is not built yet, allowed: "
-                    "no particle.* keys with flow.kind = 'duct' (flow.kind = 'couette' turns a particle in shear)"]
+            return [f"{particle[0]} = {self.values.get(particle[0])!r}: the duct scene has no particle, allowed: "
+                    "no particle.* keys with flow.kind = 'duct' (flow.kind = 'lift' holds a particle in duct flow)"]
+        return self.flow_rules() or super().rules()
+
+    def flow_rules(self) -> list[str]:
+        v = self.values
         if ("flow.reynolds" in v) == ("flow.body_force" in v):
             return ["flow: give exactly one of flow.reynolds or flow.body_force"]
         if "flow.body_force" in v and self.reynolds > LAMINAR_RE_MAX:
             return [f"flow.body_force = {v['flow.body_force']!r}: gives Re = {self.reynolds:.4g}, "
                     f"allowed: Re <= {LAMINAR_RE_MAX:g} (laminar duct flow)"]
-        return super().rules()
+        return []
 
     @property
     def body_force(self) -> float:

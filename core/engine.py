@@ -8,6 +8,12 @@ scene before anything starts, and runs it, returning the record and the raw obse
               and "samples": "particles" (with "kernel" and "spacing" [m]) or "cells"
   "rotation": a time series {"t", "phi", "rate"[, "settle"]} of a free body, or a table
               {"phi", "rate"} of torque-free rates at fixed orientations.
+  "force":    the mean force [N] on a body held at the scene's one position, free along x and
+              in rotation: {"force": (3,), "force_error": uncertainty of its line component,
+              "uncertainty": what that is (a standard error, a mesh change)}.
+A scenario that asks for "force" gives its line (`line_axis`), the free spin axis (`spin_axis`),
+`lift_scale`, `radius`, `undisturbed(centre)` (the first guess of the free motion) and its stop
+settings (lift.*).
 A scenario that asks for "field" gives `steady_tolerance` (the stop condition); one that asks
 for "rotation" gives `half_orbits` and `jeffery_period`; every scene gives its walls, wall
 speed, body force, velocity, time scales and end time (core.scene.Scene).

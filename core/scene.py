@@ -62,8 +62,9 @@ METHODS: list[str] = []          # engine names, filled by core.engine as engine
 
 
 def register_keys(keys: dict[str, Key]) -> None:
-    """Add an owner's keys (a scenario's section, an engine's settings) to the schema."""
-    clash = set(keys) & set(SCHEMA)
+    """Add an owner's keys (a scenario's section, an engine's settings) to the schema; kinds that
+    share a key (the duct's flow keys, with and without a particle) register the same Key."""
+    clash = {k for k in keys if k in SCHEMA and SCHEMA[k] is not keys[k]}
     if clash:
         raise ValueError(f"scene keys registered twice: {sorted(clash)}")
     SCHEMA.update(keys)
@@ -268,6 +269,15 @@ class Scene:
                     return [f"particle.center = {centre!r}: the particle does not fit along {name}, "
                             f"allowed: {extents[i]:.4g} < {name} < {self.sizes[i] - extents[i]:.4g} m"]
         return []
+
+    def cases(self) -> list[tuple[str, dict[str, Any]]]:
+        """(label, overrides) of the independent runs a scene is made of (the positions of a lift
+        line); none for a scene that is one run."""
+        return []
+
+    def bench_scene(self) -> "Scene":
+        """The scene the bench refines (a lift line: one of its positions)."""
+        return self
 
     def derived(self) -> dict[str, Any]:
         return {"u_max": self.u_max, "reynolds": self.reynolds, "decay_time": self.decay_time,

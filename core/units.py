@@ -8,3 +8,4 @@ VELOCITY = LENGTH / TIME                   # m/s -> um/us (= 1)
 ACCELERATION = LENGTH / TIME**2            # m/s^2 -> um/us^2
 DENSITY = KG / LENGTH**3                   # kg/m^3 -> pg/um^3
 VISCOSITY = KG / (LENGTH * TIME)           # Pa s -> pg/(um us)
+FORCE = KG * LENGTH / TIME**2              # N -> pg um/us^2 (= nN)

@@ -3,6 +3,7 @@
 Observable "field": the duct (template `duct/` edited with foamlib) -> blockMesh -> pimpleFoam
 (serial, or decomposePar + MPI) -> cell-centre samples of the steady velocity.
 Observable "rotation": the quasi-static torque-free rates of a fixed spheroid (quasistatic.py).
+Observable "force": a held particle's lift, free along the flow and in rotation (lift.py).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from core import units
 from core.engine import Engine
 from core.record import RunRecord, Unstable, outcome
 from core.scene import MIN_ACROSS, SceneError, key, positive
-from foam_cases import quasistatic
+from foam_cases import lift, quasistatic
 from foam_cases.openfoam import clone, decompose, stage
 
 TEMPLATE = Path(__file__).with_name("duct")
@@ -112,18 +113,18 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
 
 class Foam(Engine, method="foam"):
-    labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static"}
+    labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static", "force": "OpenFOAM (particle frame)"}
     keys = {
         "foam.cells_across": key("int", 20, "cells across the smaller channel side (couette: background cells "
                                  "across the gap)", (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
         "foam.orientations": key("int", 7, "couette: orientations in [0, 90] deg of the quasi-static solves",
                                  (lambda v: v >= 3, ">= 3")),
-        "foam.surface_level": key("int", 3, "couette: snappyHexMesh refinement level at the particle (each level "
+        "foam.surface_level": key("int", 3, "couette, lift: snappyHexMesh refinement level at the particle (each level "
                                   "halves the background cell)", (lambda v: 0 <= v <= 6, "in 0..6")),
         "foam.residual": key("float", 1e-8, "steady when the Ux initial residual of a step is below this (sets the "
                              "number of implicit steps)", positive),
         "foam.max_steps": key("int", 50, "limit on the implicit time steps", positive),
-        "bench.foam_cells_across": key("vector", [10, 20, 40], "bench, duct: OpenFOAM cells across",
+        "bench.foam_cells_across": key("vector", [10, 20, 40], "bench, duct and lift: OpenFOAM cells across",
                                        (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
                                         f"at least three values >= {MIN_ACROSS}")),
         "bench.foam_surface_levels": key("vector", [1, 2, 3], "bench, couette: quasi-static surface levels",
@@ -133,13 +134,18 @@ class Foam(Engine, method="foam"):
     def check(self, scene) -> None:
         if scene.observable == "field" and min(cells(scene)) < MIN_ACROSS:
             raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
+        if scene.observable == "force":
+            coarse = scene.short_side / lift.coarse_cells(scene) / 2 ** scene["foam.surface_level"]
+            errors = scene.refuse_closer_than(2 * coarse, "two surface cells of the coarser mesh")
+            if errors:
+                raise SceneError(errors)
 
     def run(self, scene, run_dir, np_ranks=1, say=print):
-        runner = {"field": run_field, "rotation": quasistatic.run_rotation}[scene.observable]
+        runner = {"field": run_field, "rotation": quasistatic.run_rotation, "force": lift.run_lift}[scene.observable]
         return runner(scene, run_dir, np_ranks, say)
 
     def bench_levels(self, scene):
-        if scene.observable == "field":
+        if scene.observable in ("field", "force"):        # the background refined (the lift's dominant error)
             small = min(scene["channel.width"], scene["channel.height"])
             return [(f"n{int(n)}", {"foam.cells_across": int(n)}, small / n) for n in scene["bench.foam_cells_across"]]
         cell = scene["channel.height"] / scene["foam.cells_across"]

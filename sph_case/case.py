@@ -6,7 +6,9 @@ written into the run folder so that a LAMMPS user can read or rerun it:
   until the flow is steady (`run.steady_tolerance`), then samples the velocity field;
 - `couette.lmp` (observable "rotation": a rigid spheroid between moving plates): turns until
   this module, watching the log, has seen the half orbits the scene asks for and writes the
-  deck's stop file.
+  deck's stop file;
+- `lift.lmp` (observable "force": a held body in duct flow): averages its lateral force until
+  this module has the standard error the scene asks for (block averages) and stops it likewise.
 Both halt on a blow-up; this module classifies the outcome from the log.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core import orientation, process, units
+from core import orientation, process, statistics, units
 from core.engine import Engine
 from core.record import Failed, RunRecord, Unstable, outcome
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
@@ -28,6 +30,7 @@ from sph_case import walls
 
 CHANNEL_DECK = Path(__file__).with_name("channel.lmp")
 COUETTE_DECK = Path(__file__).with_name("couette.lmp")
+LIFT_DECK = Path(__file__).with_name("lift.lmp")
 STOP_FILE = "xcheck.stop"
 ORBIT_SAMPLES = 400             # thermo rows per Jeffery period
 BLOWUP_DENSITY_SPREAD = 0.1     # (rho_max - rho_min)/rho0 far past weak compressibility (~Ma^2)
@@ -35,6 +38,7 @@ NEIGHBOUR_SKIN = 0.25           # fraction of h
 SAMPLE_DECAYS = 0.5             # averaging window after steady state, in slowest decay times
 SAMPLE_FRAMES = 5
 VISCOUS_ACOUSTIC = 2.5          # dt <= this x nu/c0^2 (measured, h/dx = 3; see dt_limit)
+LIFT_SAMPLE_STEPS = 10          # a lift sample (thermo row) every this many steps
 SKIN_M = 0.5e-6                 # the neighbour skin the shortest periodic box must also hold
 
 
@@ -425,17 +429,22 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
     return record, samples
 
 
-def write_rotation_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
-    lay = layout(scene)
-    plan = step_plan(scene, scene.jeffery_period / ORBIT_SAMPLES * 10)
+def _body_variables(scene, lay: Layout) -> dict[str, str]:
     um = units.LENGTH
     a, b, _ = (v * um for v in scene["particle.semi_axes"])
     axis = np.asarray(scene["particle.axis"], float)
     axis /= np.linalg.norm(axis)
     centre = np.asarray(scene["particle.center"]) * um + lay.shift
-    extra = {"body_x": f"{centre[0]:.10g}", "body_y": f"{centre[1]:.10g}", "body_z": f"{centre[2]:.10g}",
-             "axis_x": f"{axis[0]:.10g}", "axis_y": f"{axis[1]:.10g}", "axis_z": f"{axis[2]:.10g}",
-             "body_a": f"{a:.10g}", "body_b": f"{b:.10g}",
+    return {"body_x": f"{centre[0]:.10g}", "body_y": f"{centre[1]:.10g}", "body_z": f"{centre[2]:.10g}",
+            "axis_x": f"{axis[0]:.10g}", "axis_y": f"{axis[1]:.10g}", "axis_z": f"{axis[2]:.10g}",
+            "body_a": f"{a:.10g}", "body_b": f"{b:.10g}"}
+
+
+def write_rotation_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
+    lay = layout(scene)
+    plan = step_plan(scene, scene.jeffery_period / ORBIT_SAMPLES * 10)
+    um = units.LENGTH
+    extra = {**_body_variables(scene, lay),
              "shear_rate": f"{scene['flow.shear_rate'] / units.TIME:.10g}",
              "z_mid": f"{scene['channel.height'] / 2 * um + lay.z.shift:.10g}",
              "plate_speed": f"{scene.wall_speed * units.VELOCITY:.10g}", "stop_file": STOP_FILE}
@@ -499,6 +508,90 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
     return record, turning
 
 
+def write_lift_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
+    lay = layout(scene)
+    check = LIFT_SAMPLE_STEPS * max(1, math.ceil(scene.decay_time / dt(scene) / LIFT_SAMPLE_STEPS))
+    plan = {"check_every": check, "progress_every": LIFT_SAMPLE_STEPS,
+            "max_chunks": max(2, math.ceil(scene.end_time / (check * dt(scene))))}
+    velocity, spin = scene.undisturbed(scene["particle.center"])
+    extra = {**_body_variables(scene, lay), "g": f"{scene.body_force * units.ACCELERATION:.10g}",
+             "body_u": f"{velocity * units.VELOCITY:.10g}", "omega_y": f"{spin[1] / units.TIME:.10g}",
+             "omega_z": f"{spin[2] / units.TIME:.10g}", "start_profile": start_profile(scene, lay, False),
+             "stop_file": STOP_FILE}
+    deck = run_dir / "in.lift.lmp"
+    deck.write_text(deck_header(scene, lay, plan, extra) + LIFT_DECK.read_text())
+    return deck, lay, plan
+
+
+def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """A body held at the scene's position in duct flow; (RunRecord, lift observable in SI or None).
+
+    The lateral force is averaged after lift.transient decay times; the run stops once the
+    block-averaged standard error of C_L is below lift.standard_error, with at least two decay
+    times averaged and the blocked estimates levelled off (else it is a lower bound), or at
+    run.end_time."""
+    deck, lay, plan = write_lift_deck(scene, run_dir)
+    record = _new_record(scene, lay, plan, np_ranks, deck.name)
+    stop = run_dir / STOP_FILE
+    transient = scene["lift.transient"] * scene.decay_time * units.TIME
+    column = f"f_body[1][{7 + scene.line_axis}]"
+    target = scene["lift.standard_error"] * scene.lift_scale * units.FORCE
+    state = {"checks": 0, "stats": None}
+
+    def watch(parsed):
+        if parsed.body is None or not parsed.rows:
+            return
+        t = parsed.rows[-1][1]
+        chunks = int(t // (plan["check_every"] * dt(scene) * units.TIME))
+        if chunks <= state["checks"]:
+            return
+        state["checks"] = chunks
+        col = parsed.table()
+        kept = col["Time"] >= transient
+        stats = statistics.block_average(col[column][kept])
+        state["stats"] = stats
+        done = kept.sum() and (col["Time"][kept][-1] - transient) >= 2 * scene.decay_time * units.TIME
+        if done and stats["plateau"] and stats["standard_error"] <= target and not stop.exists():
+            stop.write_text("standard error reached\n")
+        if kept.any():
+            say(f"sph: t = {t:8.2f} us, averaging {col['Time'][kept][-1] - transient:7.2f} us: C_L = "
+                f"{stats['mean'] / (scene.lift_scale * units.FORCE):+.4f} +- "
+                f"{stats['standard_error'] / (scene.lift_scale * units.FORCE):.4f} "
+                f"(stops below {scene['lift.standard_error']:g})")
+        else:
+            say(f"sph: t = {t:8.2f} us, transient until {transient:.2f} us")
+
+    raw = None
+    with outcome(record):
+        try:
+            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
+        finally:
+            stop.unlink(missing_ok=True)
+        col = parsed.table()
+        kept = col["Time"] >= transient
+        stats = statistics.block_average(col[column][kept])
+        force = np.array([np.mean(col[f"f_body[1][{k}]"][kept]) for k in (7, 8, 9)]) / units.FORCE
+        reached = "averaged" in parsed.markers
+        record.message = "" if reached else "end_time reached before lift.standard_error"
+        record.counts["body_atoms"] = int(parsed.body[0])
+        record.counts["fluid_atoms"] -= int(parsed.body[0])
+        record.diagnostics.update({
+            "averaging_time_s": float(col["Time"][kept][-1] - transient) / units.TIME if kept.any() else 0.0,
+            "transient_s": transient / units.TIME, "standard_error_reached": reached,
+            "lift_samples": stats["samples"], "correlation_factor": stats["correlation_factor"],
+            "block_plateau": stats["plateau"],
+            "body_velocity_m_s": float(np.mean(col["f_body[1][4]"][kept])) / units.VELOCITY,
+            "body_spin_rad_s": [float(np.mean(col[f"f_body[1][{k}]"][kept])) * units.TIME for k in (14, 15, 16)],
+            "undisturbed_velocity_m_s": scene.undisturbed(scene["particle.center"])[0],
+            # the body is free along x and in rotation: what is left of its mean force and torque
+            "zero_drag_residual": float(np.mean(col["f_body[1][7]"][kept])) / (scene.lift_scale * units.FORCE),
+            "zero_torque_residual": float(np.mean(col[f"f_body[1][{17 + scene.spin_axis}]"][kept]))
+            / (scene.lift_scale * units.FORCE * scene.radius * units.LENGTH)})
+        raw = {"force": force, "force_error": stats["standard_error"] / units.FORCE,
+               "uncertainty": f"SPH: standard error over {record.diagnostics['averaging_time_s'] * 1e6:.0f} us"}
+    return record, raw
+
+
 PROBE = """
 # xcheck throughput probe: pairs inside the kernel against the pairs the neighbour list holds
 compute         inside all coord/atom cutoff ${h}
@@ -514,7 +607,7 @@ INSIDE = re.compile(r"^XCHECK pairs inside (\S+)", re.M)
 def throughput(scene, run_dir: Path, np_ranks: int = 1, steps: int = 500) -> dict:
     """Atom-steps per second of the scene's own deck over `steps` steps, and the fraction of the
     neighbour list's pairs that fall inside the kernel (the rest is the skin's cost)."""
-    writer = {"field": write_field_deck, "rotation": write_rotation_deck}[scene.observable]
+    writer = {"field": write_field_deck, "rotation": write_rotation_deck, "force": write_lift_deck}[scene.observable]
     deck, lay, _ = writer(scene, run_dir)
     deck.write_text(deck.read_text() + PROBE)
     overrides = ["-var", "check_every", str(steps), "-var", "max_chunks", "1", "-var", "sample_steps", "0"]
@@ -543,7 +636,7 @@ def _write_particles_vtk(path: Path, frame: np.ndarray) -> str:
 
 
 class Sph(Engine, method="sph"):
-    labels = {"field": "SPH (LAMMPS)", "rotation": "SPH (LAMMPS)"}
+    labels = {"field": "SPH (LAMMPS)", "rotation": "SPH (LAMMPS)", "force": "SPH (LAMMPS)"}
     keys = {
         "sph.smoothing_length": key("float", 2e-6, "Lucy kernel cutoff h [m]", positive),
         "sph.spacing": key("float", AUTO, "lattice spacing dx [m] (auto: h/3)", positive),
@@ -579,6 +672,13 @@ class Sph(Engine, method="sph"):
         v, given, errors = scene.values, scene.given, []
         gap, where = scene.smallest_gap
         dx = spacing(scene)
+        if scene.observable == "force":
+            # body particles sit dx/2 inside the surface, wall particles dx/2 outside the wall plane:
+            # beyond a gap of h - dx they are out of each other's kernel (the limit for the wall gap)
+            errors += scene.refuse_closer_than(h(scene) - dx, f"the SPH kernel's reach h - dx for sph.smoothing_length = "
+                                               f"{h(scene):g} m, sph.spacing = {dx:.4g} m (a body particle would "
+                                               "interact with wall particles)")
+            gap, where = min((scene.sizes[i], f"channel.{('width', 'height')[i - 1]}") for i in (1, 2))
         if gap / dx < MIN_ACROSS:
             name = "sph.spacing" if "sph.spacing" in given else "sph.smoothing_length"
             errors.append(f"{name} = {v[name]!r}: leaves {gap / dx:.2f} particles across the smallest gap "
@@ -605,7 +705,7 @@ class Sph(Engine, method="sph"):
         layout(scene)                   # the wall calibration's range
 
     def run(self, scene, run_dir, np_ranks=1, say=print):
-        runner = {"field": run_field, "rotation": run_rotation}[scene.observable]
+        runner = {"field": run_field, "rotation": run_rotation, "force": run_lift}[scene.observable]
         return runner(scene, run_dir, np_ranks, say)
 
     def bench_levels(self, scene):

@@ -231,3 +231,43 @@ def test_overset_free_spheroid_turns_at_jeffery_rate(tmp_path):
     folders = [tmp_path / "case", *(tmp_path / "case").glob("processor*")]
     written = {p.name for folder in folders for p in folder.iterdir() if p.name[0].isdigit()}
     assert written == {"0"}                                       # no field output unless asked
+
+
+# --- lift on a held sphere ----------------------------------------------------------------------
+# the shipped sphere check, coarsened: meshes of 8 (and 6) cells across H, SPH at h = 2 um in a
+# box half as long, averaging two decay times
+LIFT_MESH = ["foam.cells_across=8", "foam.surface_level=3"]
+LIFT_SPH = ["sph.smoothing_length=2e-6", "sph.spacing=0.6667e-6", "channel.length=8e-6", "lift.transient=0.5",
+            "run.end_time=3.2e-5", "lift.standard_error=0.02"]
+
+
+def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_wall(tmp_path):
+    """Free along the flow and in rotation to lift.force_tolerance; outward at 0.3, inward at 0.6
+    of the half-side (Hood et al.'s pattern), none on the centre by symmetry."""
+    scene = load("lift_sphere.toml", *LIFT_MESH, "lift.positions=[0.0, 0.3, 0.6]", "compare.methods=['foam']")
+    record, results = run_method(scene, "foam", tmp_path)
+    assert record.status == "ok"
+    c_l = {r["position"]: r["c_l"] for r in results}
+    assert abs(c_l[0.0]) < 1e-3 and c_l[0.3] > 0.5 and c_l[0.6] < -0.5
+    for label, _ in scene.cases():
+        d = summary(tmp_path / label)["record"]["diagnostics"]
+        assert max(abs(d["zero_drag_residual"]), abs(d["zero_torque_residual"])) <= scene["lift.force_tolerance"]
+    # the free sphere lags the undisturbed flow near the wall and spins with half its vorticity
+    d = summary(tmp_path / scene.cases()[1][0])["record"]["diagnostics"]["meshes"]["n8"]
+    velocity, spin = scene.with_values({"lift.positions": [0.3]}).undisturbed(scene.centre(0.3))
+    assert d["u_p_m_s"] == pytest.approx(velocity, rel=0.02) and d["omega_rad_s"] == pytest.approx(spin[1], rel=0.05)
+
+
+def test_sph_lift_on_a_sphere_vanishes_on_the_centre_and_points_outward_between(tmp_path):
+    """The held body's lateral force, averaged with a block standard error: zero on the centre
+    within three standard errors, outward at 0.3 of the half-side beyond three."""
+    scene = load("lift_sphere.toml", *LIFT_SPH, "lift.positions=[0.0, 0.3]", "compare.methods=['sph']")
+    record, results = run_method(scene, "sph", tmp_path, np_ranks=2)
+    assert record.status == "ok"
+    centre, between = sorted(results, key=lambda r: r["position"])
+    assert abs(centre["c_l"]) <= max(3 * centre["error"], 1e-3) and centre["error"] < 1   # (mirror-exact: 0)
+    assert between["c_l"] > 3 * between["error"]
+    d = summary(tmp_path / scene.cases()[1][0])["record"]["diagnostics"]
+    assert d["averaging_time_s"] >= 2 * scene.decay_time and d["density_spread"] < 0.1
+    assert not d["standard_error_reached"]          # 0.02 is out of reach in 32 us: it says so
+    assert "end_time reached before lift.standard_error" in summary(tmp_path / scene.cases()[1][0])["record"]["message"]

@@ -75,11 +75,11 @@ def test_resolution_below_three_particles_across():
     assert line.startswith("sph.spacing = 4e-06") and "2.50 particles" in line and "at least 3" in line
 
 
-def test_duct_with_a_particle_is_refused_until_duct_particles_exist():
+def test_duct_with_a_particle_is_refused_and_pointed_to_the_lift_kind():
     """A new user's duct scene with a particle once ran as a particle-free duct and said ok."""
     lines = errors_of("particle.semi_axes=[3e-6,1e-6,1e-6]", "particle.center=[20e-6,10e-6,5e-6]")
     assert len(lines) == 1 and lines[0].startswith("particle.center = [2e-05, 1e-05, 5e-06]")
-    assert "a particle in duct flow is not built yet" in lines[0]
+    assert "the duct scene has no particle" in lines[0] and "flow.kind = 'lift'" in lines[0]
 
 
 def test_particle_that_does_not_fit():

@@ -19,7 +19,7 @@ from tests.conftest import ROOT
 
 LAYERS = {"core": 0, "sph_case": 1, "foam_cases": 1, "meshes": 1, "comparison": 2, "xcheck": 3}
 ENGINE_PACKAGES = ("sph_case", "foam_cases")
-SCENARIO_MODULES = {"comparison/duct.py", "comparison/couette.py"}
+SCENARIO_MODULES = {"comparison/duct.py", "comparison/couette.py", "comparison/lift.py"}
 
 
 def project_imports():
@@ -146,7 +146,7 @@ def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_pa
 
 
 # --- packaging ----------------------------------------------------------------------------------------
-def test_a_wheel_carries_every_deck_and_case_template(tmp_path):
+def test_a_wheel_carries_every_deck_case_template_and_reference_table(tmp_path):
     """Built from a copy of the source, installed into a scratch folder, run from elsewhere: each
     engine finds every template file that the source tree has."""
     source = tmp_path / "source"
@@ -156,11 +156,11 @@ def test_a_wheel_carries_every_deck_and_case_template(tmp_path):
                    check=True, capture_output=True)
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(tmp_path / "site"),
                     *map(str, (tmp_path / "wheel").glob("*.whl"))], check=True, capture_output=True)
-    expected = sorted(str(p.relative_to(ROOT)) for package in ("sph_case", "foam_cases")
+    expected = sorted(str(p.relative_to(ROOT)) for package in ("sph_case", "foam_cases", "comparison")
                       for p in (ROOT / package).rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc"))
     probe = ("import sys, pathlib; sys.path.insert(0, sys.argv[1]); import sph_case.case, foam_cases.case; "
              "site = pathlib.Path(sph_case.case.__file__).parents[1]; print(site); "
-             "print('\\n'.join(str(p.relative_to(site)) for d in ('sph_case', 'foam_cases') "
+             "print('\\n'.join(str(p.relative_to(site)) for d in ('sph_case', 'foam_cases', 'comparison') "
              "for p in (site / d).rglob('*') if p.is_file() and p.suffix not in ('.py', '.pyc')))")
     out = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "site")], cwd=tmp_path, check=True,
                          capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""}).stdout.split("\n")

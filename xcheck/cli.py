@@ -1,7 +1,7 @@
 """`xcheck` command line: parse, ask the scenario and the engines (xcheck.studies), write.
 
-    xcheck run SCENE.toml --method METHOD [--set KEY=VALUE]... [--np N] [--out DIR]
-    xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
+    xcheck run SCENE.toml --method METHOD [--set KEY=VALUE]... [--np N] [--out DIR] [--case K]
+    xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR] [--resume]
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck calibrate-walls [--np N] [--out DIR]
@@ -10,7 +10,8 @@
 
 Every command validates the scene and checks every run's engine before any engine starts,
 and writes DIR/summary.json. A duct scene gives velocity fields against the duct series; a
-Couette scene (flow.kind = "couette") gives a spheroid's rotation against Jeffery's orbit.
+Couette scene (flow.kind = "couette") gives a spheroid's rotation against Jeffery's orbit; a
+lift scene (flow.kind = "lift") a held particle's lift along a line of positions.
 Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
@@ -32,7 +33,17 @@ EXIT = records.EXIT_CODES
 def cmd_run(args) -> int:
     scene = xcheck.load(args.scene, args.set)
     studies.check_all([(scene, [args.method])])
-    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-{args.method}")
+    if args.case is not None:           # one case of a multi-case scene, where `compare --resume` finds it
+        cases = scene.cases()
+        if not 0 <= args.case < len(cases):
+            raise scenes.InputError(f"--case {args.case}: the scene has {len(cases)} cases, allowed: 0..{len(cases) - 1}"
+                                    if cases else f"--case {args.case}: the scene is a single run, allowed: no --case")
+        label, overrides = cases[args.case]
+        scene = scene.with_values(overrides)
+        run_dir = records.new_run_dir(Path(args.out or RESULTS / f"{scene.name}-compare") / args.method / label,
+                                      RESULTS, "")
+    else:
+        run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-{args.method}")
     record, _ = studies.run_method(scene, args.method, run_dir, args.np)
     studies.say(f"summary: {run_dir / 'summary.json'}")
     return EXIT[record.status]
@@ -41,8 +52,14 @@ def cmd_run(args) -> int:
 def cmd_compare(args) -> int:
     scene = xcheck.load(args.scene, args.set)
     studies.check_all([(scene, scene["compare.methods"])])
-    run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-compare")
-    summary = studies.compare(scene, run_dir, args.np)
+    if args.resume:
+        if not args.out:
+            raise scenes.InputError("--resume: needs --out, the folder of the comparison to finish")
+        run_dir = Path(args.out)
+        run_dir.mkdir(parents=True, exist_ok=True)
+    else:
+        run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-compare")
+    summary = studies.compare(scene, run_dir, args.np, resume=args.resume)
     studies.say(f"report: {run_dir / 'report.html'}")
     return EXIT[summary["status"]]
 
@@ -97,9 +114,12 @@ def parser() -> argparse.ArgumentParser:
         return p
 
     methods = ", ".join(f"{m} ({'; '.join(sorted(set(e.labels.values())))})" for m, e in xcheck.ENGINES.items())
-    scene_command("run", cmd_run, "run one method").add_argument(
-        "--method", choices=tuple(xcheck.ENGINES), required=True, help=f"the engine: {methods}")
-    scene_command("compare", cmd_compare, "run the scene's compare.methods and write the comparison report")
+    run = scene_command("run", cmd_run, "run one method")
+    run.add_argument("--method", choices=tuple(xcheck.ENGINES), required=True, help=f"the engine: {methods}")
+    run.add_argument("--case", type=int, help="only case K (0-based) of a scene made of cases (a lift line's "
+                     "positions), into OUT/METHOD/<case> where `compare --resume --out OUT` reads it")
+    scene_command("compare", cmd_compare, "run the scene's compare.methods and write the comparison report").add_argument(
+        "--resume", action="store_true", help="with --out: keep the finished cases found there, run the rest, report")
     scene_command("bench", cmd_bench, "error versus wall time at several resolutions of each method")
     scene_command("stability", cmd_stability, "stability sweep of each method that has one (SPH: time step and "
                   "sound speed; overset: the six-DoF coupling)")

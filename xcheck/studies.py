@@ -7,6 +7,7 @@ answer. Every run's scene is checked before the first engine starts.
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -25,14 +26,19 @@ def labels(scene, methods) -> dict[str, str]:
     return {m: ENGINES[m].label(scene) for m in methods}
 
 
-def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
+def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1, resume: bool = False):
     """One engine run, judged by the scene's scenario; writes run_dir/summary.json.
 
     Returns (record, result): the scenario's judged result (a common-grid field, a rotation
-    curve), or None for a run that did not finish.
+    curve), or None for a run that did not finish. A scene made of cases (the positions of a
+    lift line) runs each in its own folder and returns a combined record and the list of the
+    cases' results; with `resume`, a case whose folder already holds a finished run is read back,
+    not rerun (a line spread over cluster jobs, then reported by one command).
     """
     run_dir = Path(run_dir).resolve()           # engines run their commands inside their folders
     run_dir.mkdir(parents=True, exist_ok=True)
+    if scene.cases():
+        return _run_cases(scene, method, run_dir, np_ranks, resume)
     eng = ENGINES[method]
     record, raw = eng.run(scene, run_dir, np_ranks, say=say)
     result = None
@@ -41,16 +47,58 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1):
         say(f"{method}: {record.status}, {line}, wall time {record.wall_time_s:.1f} s")
     else:
         say(f"{method}: {record.status}: {record.message}")
-    records.write_summary(run_dir, {"command": "run", "method": method, "status": record.status,
-                                    "scene": scene.summary(), "record": record.to_dict()})
+    summary = {"command": "run", "method": method, "status": record.status, "scene": scene.summary(),
+               "record": record.to_dict()}
+    if isinstance(result, dict):
+        summary["result"] = result              # small judged results (a case's) are read back by resume
+    records.write_summary(run_dir, summary)
     return record, result
 
 
-def compare(scene, run_dir: Path, np_ranks: int = 1) -> dict:
+def finished(run_dir: Path):
+    """(record, result) of a finished run folder, or None."""
+    path = Path(run_dir) / "summary.json"
+    if not path.exists():
+        return None
+    summary = json.loads(path.read_text())
+    if summary.get("status") != "ok" or "result" not in summary:
+        return None
+    return records.RunRecord(**summary["record"]), summary["result"]
+
+
+def _run_cases(scene, method: str, run_dir: Path, np_ranks: int, resume: bool):
+    runs = []
+    for k, (label, overrides) in enumerate(scene.cases()):
+        folder = run_dir / label
+        done = finished(folder) if resume else None
+        if done:
+            say(f"{method}: case {label} ({k + 1}/{len(scene.cases())}) already finished, read from {folder}")
+        else:
+            say(f"{method}: case {label} ({k + 1}/{len(scene.cases())})")
+        runs.append(done or run_method(scene.with_values(overrides), method, folder, np_ranks))
+        if runs[-1][0].status == "interrupted":
+            break
+    rec = records.RunRecord(method=method, ranks=np_ranks, status=records.worst([r.status for r, _ in runs]),
+                            wall_time_s=sum(r.wall_time_s for r, _ in runs),
+                            message="; ".join(f"{label}: {r.message}" for (label, _), (r, _) in zip(scene.cases(), runs)
+                                              if r.message))
+    sizes = [r.counts for r, _ in runs]
+    rec.counts = {"cases": len(runs), **{k: max(c.get(k, 0) for c in sizes) for k in ("atoms", "fluid_atoms",
+                                                                                     "body_atoms", "cells") if
+                                         any(k in c for c in sizes)}}
+    rec.diagnostics = {"wall_time_per_case_s": [r.wall_time_s for r, _ in runs]}
+    results = [result for _, result in runs if result is not None]
+    records.write_summary(run_dir, {"command": "run", "method": method, "status": rec.status, "scene": scene.summary(),
+                                    "record": rec.to_dict(), "cases": [label for label, _ in scene.cases()],
+                                    "results": results})
+    return rec, results
+
+
+def compare(scene, run_dir: Path, np_ranks: int = 1, resume: bool = False) -> dict:
     methods = scene["compare.methods"]
     results = {}
     for method in methods:
-        results[method] = run_method(scene, method, run_dir / method, np_ranks)
+        results[method] = run_method(scene, method, run_dir / method, np_ranks, resume)
         if results[method][0].status == "interrupted":
             break
     return scene.report(results, labels(scene, results), run_dir)
@@ -58,9 +106,10 @@ def compare(scene, run_dir: Path, np_ranks: int = 1) -> dict:
 
 def bench_runs(scene) -> list[tuple[str, str, object, float]]:
     """(method, level label, scene of that level, resolution length [m]) of every bench run."""
-    return [(method, label, scene.with_values(overrides), length)
+    base = scene.bench_scene()
+    return [(method, label, base.with_values(overrides), length)
             for method in scene["compare.methods"]
-            for label, overrides, length in ENGINES[method].bench_levels(scene)]
+            for label, overrides, length in ENGINES[method].bench_levels(base)]
 
 
 def bench(scene, run_dir: Path, np_ranks: int = 1) -> dict:

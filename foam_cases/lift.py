@@ -1,0 +1,185 @@
+"""OpenFOAM lift on a held particle (observable "force"): steady solves in the particle's frame.
+
+The particle is fixed in a body-fitted mesh of the periodic duct (blockMesh, snappyHexMesh around
+meshes/spheroid.py's surface, as the quasi-static path does); the duct walls translate at -U_p,
+the particle surface turns rigidly at omega about the vorticity axis of its line (the other
+components vanish by the line's symmetry), and the scene's body force drives the fluid. The
+particle is free along the flow and in rotation when the streamwise force on it, plus the body
+force on its own mass, and its torque vanish: U_p and omega are found by Newton steps on the
+two residuals (a finite-difference Jacobian at the undisturbed-flow guess, then Broyden updates),
+until both are below lift.force_tolerance x rho U_max^2 a^4 / H^2 (torque / a). The lift is the
+cross-stream force left. Each solve restarts from the last one's field.
+
+The mesh's uncertainty is the change of the lift between two resolutions, the scene's and one with
+COARSE x its background cells at the same surface level (a uniform refinement ratio of 4/3; the
+coarse mesh also supplies the fine one's first Jacobian). The background, not the surface level,
+dominates that change (measured: README, "Lift").
+"""
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+from foamlib import FoamFile
+
+from core import units
+from core.record import Failed, RunRecord, outcome
+from foam_cases import quasistatic
+from foam_cases.openfoam import clone, decompose, stage
+from meshes import spheroid
+
+TEMPLATE = Path(__file__).with_name("lift")
+ITERATION_LIMIT = 3000              # SIMPLE iterations of one solve
+MAX_NEWTON = 6                      # solves after the Jacobian's
+COARSE = 0.75                       # background cells of the uncertainty's coarser mesh
+STEP = 0.02                         # finite-difference steps: this x U_max, this x U_max / H
+VECTOR = re.compile(r"^\s*(\S+)\s+\(\s*(\S+)\s+(\S+)\s+(\S+)\s*\)")
+
+
+def coarse_cells(scene) -> int:
+    return round(COARSE * scene["foam.cells_across"])
+
+
+def write_case(scene, case_dir: Path, across: int, np_ranks: int) -> None:
+    clone(TEMPLATE, case_dir)
+    um = units.LENGTH
+    length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
+    cell = min(width, height) / across
+    level = scene["foam.surface_level"]
+    mesh = FoamFile(case_dir / "system/blockMeshDict")
+    mesh["L"], mesh["W"], mesh["H"] = length, width, height
+    mesh["nx"], mesh["ny"], mesh["nz"] = (max(1, round(s / cell)) for s in (length, width, height))
+    snappy = FoamFile(case_dir / "system/snappyHexMeshDict")
+    snappy["castellatedMeshControls", "refinementSurfaces", "particle", "level"] = [level, level]
+    snappy["castellatedMeshControls", "locationInMesh"] = [0.5013 * cell, 0.5017 * cell, 0.5019 * cell]
+    centre = np.asarray(scene["particle.center"], float)
+    (case_dir / "constant/triSurface").mkdir(exist_ok=True)
+    spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
+                       spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um,
+                                        scene["particle.axis"]))
+    control = FoamFile(case_dir / "system/controlDict")
+    control["functions", "forces", "CofR"] = centre.tolist()
+    control["functions", "forces", "rhoInf"] = scene["fluid.density"]
+    control["startFrom"] = "latestTime"
+    FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
+    FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
+        [[scene.body_force, 0.0, 0.0], 0.0]
+    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
+
+
+def latest_time(case_dir: Path) -> str:
+    return max((p.name for p in case_dir.iterdir() if re.fullmatch(r"\d+", p.name)), key=int)
+
+
+def last_row(path: Path) -> np.ndarray:
+    rows = [m for m in map(VECTOR.match, path.read_text().splitlines()) if m]
+    return np.array([float(v) for v in rows[-1].groups()[1:]])
+
+
+class Solver:
+    """Steady solves of one mesh at given (U_p, omega): force and torque on the particle."""
+
+    def __init__(self, scene, case_dir: Path, np_ranks: int, say):
+        self.scene, self.case_dir, self.np_ranks, self.say = scene, case_dir, np_ranks, say
+        self.arm = quasistatic.face_centres(case_dir) - np.asarray(scene["particle.center"])
+        self.areas = quasistatic.face_areas(case_dir)
+        self.axis = np.eye(3)[scene.spin_axis]
+        self.solves, self.iterations = 0, []
+
+    def __call__(self, u_p: float, omega: float) -> tuple[np.ndarray, np.ndarray]:
+        case, start = self.case_dir, latest_time(self.case_dir)
+        velocity = FoamFile(case / start / "U")
+        velocity["boundaryField", "walls"] = {"type": "fixedValue", "value": [-u_p, 0.0, 0.0]}
+        spin = quasistatic.without_net_flux(np.cross(omega * self.axis, self.arm), self.areas)
+        velocity["boundaryField", "particle"] = {"type": "fixedValue", "value": spin}
+        FoamFile(case / "system/controlDict")["endTime"] = int(start) + ITERATION_LIMIT
+        tag = f"{self.solves}"
+        if self.np_ranks > 1:
+            for stale in case.glob("processor*"):
+                shutil.rmtree(stale)
+            stage(["decomposePar", "-latestTime"], case, f"log.decomposePar.{tag}")
+        stage(["simpleFoam"], case, f"log.simpleFoam.{tag}", self.np_ranks)
+        if self.np_ranks > 1:
+            stage(["reconstructPar", "-latestTime"], case, f"log.reconstructPar.{tag}")
+        log = (case / f"log.simpleFoam.{tag}").read_text()
+        if not re.search(r"SIMPLE solution converged in \d+ iterations", log):
+            raise Failed(f"simpleFoam ({case.name}, solve {tag}) did not converge in {ITERATION_LIMIT} iterations")
+        self.solves += 1
+        self.iterations.append(int(latest_time(case)) - int(start))
+        out = case / "postProcessing/forces" / start
+        return last_row(out / "force.dat"), last_row(out / "moment.dat")
+
+
+def free_motion(scene, solve: Solver, guess: np.ndarray, jacobian: np.ndarray | None, say):
+    """Newton steps on (streamwise force + body force on the particle, torque / a), scaled by the
+    lift scale; returns (U_p, omega), force, torque, residual, Jacobian."""
+    scale, a = scene.lift_scale, scene.radius
+    a_, b_, _ = scene["particle.semi_axes"]
+    weight = scene["particle.density"] if scene["particle.density"] != "auto" else scene["fluid.density"]
+    weight *= 4 / 3 * np.pi * a_ * b_ * b_ * scene.body_force
+    k = scene.spin_axis
+
+    def residual(state):
+        force, moment = solve(*state)
+        return np.array([(force[0] + weight) / scale, moment[k] / (scale * a)]), force, moment
+
+    state = np.array(guess, float)
+    r, force, moment = residual(state)
+    if jacobian is None:
+        steps = np.array([STEP * scene.u_max, STEP * scene.u_max / scene.short_side])
+        columns = []
+        for i in range(2):
+            probe = state.copy()
+            probe[i] += steps[i]
+            columns.append((residual(probe)[0] - r) / steps[i])
+        jacobian = np.column_stack(columns)
+    tolerance = scene["lift.force_tolerance"]
+    for _ in range(MAX_NEWTON):
+        if np.max(np.abs(r)) <= tolerance:
+            return state, force, moment, r, jacobian
+        step = -np.linalg.solve(jacobian, r)
+        state = state + step
+        r_new, force, moment = residual(state)
+        jacobian = jacobian + np.outer(r_new - r - jacobian @ step, step) / (step @ step)     # Broyden
+        r = r_new
+        say(f"foam:   U_p = {state[0]:.6g} m/s, omega = {state[1]:.6g} rad/s: residual force {r[0]:+.2e}, "
+            f"torque {r[1]:+.2e} (x lift scale)")
+    if np.max(np.abs(r)) > tolerance:
+        raise Failed(f"streamwise force and torque not below lift.force_tolerance = {tolerance:g} after "
+                     f"{MAX_NEWTON} Newton steps (residuals {r[0]:+.2e}, {r[1]:+.2e})")
+    return state, force, moment, r, jacobian
+
+
+def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
+    """The lift at the scene's one position on two meshes; (RunRecord, lift observable)."""
+    record = RunRecord(method="foam", ranks=np_ranks)
+    velocity, spin = scene.undisturbed(scene["particle.center"])
+    guess, jacobian, found = np.array([velocity, spin[scene.spin_axis]]), None, {}
+    raw = None
+    with outcome(record):
+        for across in (coarse_cells(scene), scene["foam.cells_across"]):
+            case_dir = run_dir / f"n{across}"
+            write_case(scene, case_dir, across, np_ranks)
+            quality = quasistatic.mesh(case_dir)
+            if not quality["geometry_ok"]:
+                raise Failed(f"checkMesh failed with {across} cells across (see {case_dir}/log.checkMesh)")
+            solve = Solver(scene, case_dir, np_ranks, say)
+            say(f"foam: {across} cells across: {quality['cells']} cells, {quality['particle_faces']} particle faces")
+            state, force, moment, r, jacobian = free_motion(scene, solve, guess, jacobian, say)
+            guess = state
+            found[across] = {"force_N": force, "torque_Nm": moment, "u_p_m_s": state[0], "omega_rad_s": state[1],
+                             "residual": r, "solves": solve.solves, "simple_iterations": solve.iterations,
+                             "cells": quality["cells"], "mesh_quality": quality}
+            say(f"foam: {across} cells across: lift {force[scene.line_axis] * 1e9:+.5f} nN, U_p = {state[0]:.5g} m/s "
+                f"(undisturbed {velocity:.5g}), omega = {state[1]:.5g} rad/s, {solve.solves} solves")
+        coarse, best = found[coarse_cells(scene)], found[scene["foam.cells_across"]]
+        record.counts = {"cells": best["cells"], "solves": coarse["solves"] + best["solves"]}
+        record.diagnostics.update({"meshes": {f"n{k}": v for k, v in found.items()},
+                                   "surface_level": scene["foam.surface_level"],
+                                   "zero_drag_residual": best["residual"][0], "zero_torque_residual": best["residual"][1]})
+        raw = {"force": best["force_N"], "force_error": abs(best["force_N"] - coarse["force_N"])[scene.line_axis],
+               "uncertainty": f"mesh: change from {coarse_cells(scene)} cells across", "u_p": best["u_p_m_s"],
+               "omega": best["omega_rad_s"]}
+    return record, raw

@@ -1,0 +1,110 @@
+"""The lift scenario without engines: its refusals, scales, reference, equilibria and statistics."""
+import math
+
+import numpy as np
+import pytest
+
+from comparison import lift
+from core import engine, scene as scenes, statistics
+from tests.conftest import load
+
+SPHERE = "lift_sphere.toml"
+
+
+def refusal(*overrides, methods=()):
+    with pytest.raises(scenes.InputError) as caught:
+        engine.check(load(SPHERE, *overrides), methods)
+    error = caught.value
+    return error.lines if isinstance(error, scenes.SceneError) else str(error).splitlines()
+
+
+def test_positions_give_centres_on_the_line_and_one_case_each():
+    scene = load(SPHERE)
+    assert [label for label, _ in scene.cases()] == ["z+0.000", "z+0.100", "z+0.200", "z+0.300", "z+0.400", "z+0.520"]
+    one = scene.with_values(scene.cases()[2][1])
+    assert one.cases() == []                       # a single position is one run
+    assert one["particle.center"] == pytest.approx([8e-6, 12e-6, 6e-6 + 0.2 * 6e-6])
+    assert one.wall_gap(0.2) == pytest.approx(6e-6 * 0.8 - 1.8e-6)
+
+
+def test_lift_scale_and_reynolds_numbers_follow_the_duct_series():
+    scene = load(SPHERE)
+    # U_max / U_mean of an aspect-ratio-2 duct is 1.99 (series); Re = 10 on U_mean and D_h = 16 um
+    assert scene.u_max / scene.u_mean == pytest.approx(1.9918, rel=1e-3)
+    assert scene.lift_scale == pytest.approx(1000 * scene.u_max**2 * 1.8e-6**4 / 12e-6**2)
+    assert scene.particle_reynolds == pytest.approx(scene.u_max * 1.8e-6**2 / (1e-6 * 12e-6))
+
+
+def test_the_first_guess_is_faxen_velocity_and_half_the_vorticity():
+    scene = load(SPHERE)
+    velocity, spin = scene.undisturbed([8e-6, 12e-6, 6e-6])
+    assert velocity == pytest.approx(scene.u_max - 1.8e-6**2 / 6 * scene.body_force / scene.nu)
+    assert np.abs(spin).max() < 1e-6 * scene.u_max / 12e-6    # no shear on the centreline
+    velocity, spin = scene.undisturbed(scene.centre(0.5))
+    assert spin[1] < 0 and abs(spin[2]) < 1e-6 * abs(spin[1])  # du/dz < 0 above the centre
+
+
+def test_a_prolate_is_held_logrolling_and_its_radius_is_the_equal_volume_one():
+    scene = load(SPHERE, "particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[0, 1, 0]",
+                 "lift.positions=[0.0, 0.2]")
+    assert scene.radius == pytest.approx((3e-6 * 1e-6 * 1e-6) ** (1 / 3))
+    assert scene.reach() == pytest.approx(1e-6)                # the major axis lies across the line
+    [line] = refusal("particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 0, 0]")
+    assert line.startswith("particle.axis") and "logrolling" in line and "[0.0, 1.0, 0.0]" in line
+
+
+@pytest.mark.parametrize("overrides, methods, starts, says", [
+    (["lift.positions=[0.0, 0.8]"], [], "lift.positions", "would cut the wall), allowed: |position| < 0.700"),
+    (["lift.positions=[0.0, 0.6]"], ["sph"], "lift.positions", "allowed: |position| <= 0.533"),
+    (["lift.positions=[0.1, 0.1]"], [], "lift.positions", "distinct"),
+    (["particle.center=[8e-6, 12e-6, 6e-6]"], [], "particle.center", "set by lift.positions"),
+    (["lift.line='x'"], [], "lift.line", "z, y"),
+    (["foam.surface_level=0", "lift.positions=[0.6]"], ["foam"], "lift.positions", "two surface cells"),
+])
+def test_bad_positions_and_keys_are_refused_with_one_line(overrides, methods, starts, says):
+    [line] = refusal(*overrides, methods=methods)
+    assert line.startswith(starts) and says in line
+
+
+def test_a_lift_scene_without_a_particle_is_refused():
+    with pytest.raises(scenes.SceneError) as caught:
+        scenes.build({"channel.width": 24e-6, "channel.height": 12e-6, "channel.length": 16e-6,
+                      "flow.kind": "lift", "flow.reynolds": 10.0})
+    assert caught.value.lines[0].startswith("particle.semi_axes")
+
+
+def test_the_hood_reference_applies_to_a_sphere_in_an_aspect_ratio_2_duct_only():
+    scene = load(SPHERE)
+    p, c4, two_term = scene.reference()
+    assert c4[0] == 0 and np.all(c4[1:6] > 0) and c4[-1] < 0   # outward near the centre, inward at the wall
+    # the sphere's a/H = 0.15 moves the zero crossing of c4 + (a/H) c5 well inside that of c4
+    assert lift.equilibria_of({"position": p, "c_l": two_term, "error": 0 * p})[0]["position"] < \
+        lift.equilibria_of({"position": p, "c_l": c4, "error": 0 * p})[0]["position"]
+    assert load(SPHERE, "channel.width=36e-6").reference() is None
+    assert load(SPHERE, "particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[0, 1, 0]").reference() is None
+
+
+def test_equilibria_are_zero_crossings_stable_where_the_lift_falls_outward():
+    curve = {"position": np.array([0.0, 0.2, 0.4, 0.6]), "c_l": np.array([0.0, 1.0, -1.0, 2.0]),
+             "error": np.array([0.1, 0.1, 0.1, 0.1])}
+    found = lift.equilibria_of(curve)
+    assert [round(e["position"], 6) for e in found] == [0.3, round(0.4 + 0.2 / 3, 6)]
+    assert [e["stable"] for e in found] == [True, False]
+    # two points of slope 10 per unit position, each +-0.1: the crossing is known to +-0.1 * sqrt(2) / 2 / 10
+    assert found[0]["error"] == pytest.approx(0.1 * math.sqrt(0.5) / 10)
+
+
+def test_block_averaging_recovers_the_standard_error_of_correlated_samples():
+    rng = np.random.default_rng(7)
+    white = rng.normal(size=2**14)
+    stats = statistics.block_average(white)
+    assert stats["standard_error"] == pytest.approx(1 / math.sqrt(white.size), rel=0.25)
+    phi = 0.9                                  # AR(1): SE grows by sqrt((1 + phi)/(1 - phi)) = 4.36
+    x = np.zeros(2**16)
+    noise = rng.normal(size=x.size)
+    for i in range(1, x.size):
+        x[i] = phi * x[i - 1] + noise[i]
+    stats = statistics.block_average(x)
+    exact = math.sqrt((1 + phi) / (1 - phi)) * x.std() / math.sqrt(x.size)
+    assert stats["standard_error"] == pytest.approx(exact, rel=0.3) and stats["correlation_factor"] > 3
+    assert statistics.block_average(white[:10])["standard_error"] == math.inf
