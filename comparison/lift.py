@@ -32,6 +32,7 @@ VORTICITY_AXIS = {"z": [0.0, 1.0, 0.0], "y": [0.0, 0.0, 1.0]}      # at the line
 # measured (README, "Lift"): past about five decay times the SPH fluid's density spread near the
 # body passes 3% and its lift drifts down, so a longer average buys bias, not precision
 AVERAGING_DECAYS = 5
+CENTRE = 1e-3                       # crossings closer to the centre than this are the centre's
 EQUILIBRIUM_AGREEMENT = 0.10        # of the half-side: the two methods' equilibria "agree" within this
 
 
@@ -224,8 +225,10 @@ class Lift(Duct, kind="lift"):
             equilibria["reference"] = equilibria_of(ref_curve)
             for method, c in curves.items():
                 at = self.reference_at(c["position"])
-                comparison[f"{method}_vs_reference"] = {"c_l_difference": (c["c_l"] - at).tolist(),
-                                                        "sign_agreement": float(np.mean(np.sign(c["c_l"]) == np.sign(at)))}
+                off = np.abs(c["position"]) >= CENTRE           # the centre's zero has no sign
+                comparison[f"{method}_vs_reference"] = {
+                    "position": c["position"].tolist(), "c_l_difference": (c["c_l"] - at).tolist(),
+                    "sign_agreement": float(np.mean(np.sign(c["c_l"][off]) == np.sign(at[off])))}
         stable = {m: [e for e in eq if e["stable"]] for m, eq in equilibria.items()}
         methods = [m for m in curves if stable.get(m)]
         for i, first in enumerate(methods):
@@ -276,6 +279,10 @@ class Lift(Duct, kind="lift"):
             if "difference" in c:
                 cmp_rows.append(report.row([name.replace("_", " "), f"{c['difference']:+.3f}",
                                             f"{c['combined_uncertainty']:.3f}", "yes" if c["within_10_percent"] else "no"]))
+        for name, c in summary["comparison"].items():
+            if "sign_agreement" in c:
+                cmp_rows.append(report.row([name.replace("_", " "), f"sign agreement {c['sign_agreement']:.0%} off "
+                                            "the centre", "", ""]))
         runs = [report.row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
         for method, (rec, _) in results.items():
             d = rec.to_dict()
@@ -306,7 +313,12 @@ class Lift(Duct, kind="lift"):
             ax.errorbar(c["position"], c["c_l"], yerr=c["error"], fmt=style, ms=4, mfc="none", capsize=3,
                         label=labels[method])
         ax.axhline(0, color="grey", lw=0.8)
-        ax.set_xlim(min(0, *(min(c["position"]) for c in curves.values())) - 0.02, 1)
+        touching = 1 - self.reach() / self.half_side           # where the particle would reach the wall
+        ax.set_xlim(min(0, *(min(c["position"]) for c in curves.values())) - 0.02, touching)
+        if curves:
+            ends = [v for c in curves.values() for v in (*(c["c_l"] + c["error"]), *(c["c_l"] - c["error"]))]
+            span = max(ends) - min(ends) or 1.0
+            ax.set_ylim(min(ends) - 0.5 * span, max(ends) + 0.5 * span)
         ax.set_xlabel(f"position along {self['lift.line']} / half-side (1 = wall)")
         ax.set_ylabel("C_L = F_L H^2 / (rho U_max^2 a^4)")
         ax.grid(alpha=0.3)
@@ -360,9 +372,9 @@ def _curve(results: list[dict]) -> dict:
 
 
 def equilibria_of(curve: dict) -> list[dict]:
-    """Zero crossings of C_L between neighbouring positions at or above the centre (linear
+    """Zero crossings of C_L between neighbouring positions above the centre (linear
     interpolation), stable where C_L falls through zero outward; the uncertainty of a crossing
-    from those of its two neighbours."""
+    from those of its two neighbours. The centre itself, an equilibrium by symmetry, is left out."""
     found = []
     p, c, e = (np.asarray(curve[k], float) for k in ("position", "c_l", "error"))
     keep = p >= 0
@@ -373,6 +385,8 @@ def equilibria_of(curve: dict) -> list[dict]:
         elif c[i] * c[i + 1] < 0:
             span = p[i + 1] - p[i]
             at = p[i] + c[i] * span / (c[i] - c[i + 1])
+            if at < CENTRE:
+                continue
             d1, d2 = -span * c[i + 1] / (c[i] - c[i + 1]) ** 2, span * c[i] / (c[i] - c[i + 1]) ** 2
             found.append({"position": float(at), "stable": bool(c[i] > 0),
                           "error": float(math.hypot(d1 * e[i], d2 * e[i + 1]))})

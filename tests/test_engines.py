@@ -234,11 +234,11 @@ def test_overset_free_spheroid_turns_at_jeffery_rate(tmp_path):
 
 
 # --- lift on a held sphere ----------------------------------------------------------------------
-# the shipped sphere check, coarsened: meshes of 8 (and 6) cells across H, SPH at h = 2 um in a
-# box half as long, averaging two decay times
+# the shipped sphere check, coarsened: meshes of 8 (and 6) cells across H; SPH at the shipped
+# resolution in a box half as long, averaging three decay times (at h = 2 um the lift at 0.3 was
+# 0.6 +- 0.4: too coarse a body, a = 2.7 dx, to resolve it)
 LIFT_MESH = ["foam.cells_across=8", "foam.surface_level=3"]
-LIFT_SPH = ["sph.smoothing_length=2e-6", "sph.spacing=0.6667e-6", "channel.length=8e-6", "lift.transient=0.5",
-            "run.end_time=3.2e-5", "lift.standard_error=0.02"]
+LIFT_SPH = ["channel.length=8e-6", "lift.transient=0.5", "run.end_time=4e-5", "lift.standard_error=0.02"]
 
 
 def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_wall(tmp_path):
@@ -269,5 +269,6 @@ def test_sph_lift_on_a_sphere_vanishes_on_the_centre_and_points_outward_between(
     assert between["c_l"] > 3 * between["error"]
     d = summary(tmp_path / scene.cases()[1][0])["record"]["diagnostics"]
     assert d["averaging_time_s"] >= 2 * scene.decay_time and d["density_spread"] < 0.1
-    assert not d["standard_error_reached"]          # 0.02 is out of reach in 32 us: it says so
+    assert abs(d["zero_torque_residual"]) < 0.1           # free rotation: no mean torque (x lift scale x a)
+    assert not d["standard_error_reached"]          # 0.02 is out of reach in 40 us: it says so
     assert "end_time reached before lift.standard_error" in summary(tmp_path / scene.cases()[1][0])["record"]["message"]
