@@ -201,7 +201,7 @@ class Lift(Duct, kind="lift"):
             return None
         line = self["lift.line"] if w > hgt else {"z": "y", "y": "z"}[self["lift.line"]]
         with open(HOOD_AR2) as f:
-            rows = [r for r in csv.DictReader(line for line in f if not line.startswith("#")) if r["line"] == line]
+            rows = [r for r in csv.DictReader(text for text in f if not text.startswith("#")) if r["line"] == line]
         p, c4, c5 = (np.array([float(r[k]) for r in rows]) for k in ("position", "c4", "c5"))
         return p, c4, c4 + self.radius / self.short_side * c5
 
@@ -330,7 +330,6 @@ class Lift(Duct, kind="lift"):
 
     # --- bench: the lift at one position against wall time -------------------------------------
     error_name = "|C_L - C_L on the finest level| at the bench position"
-    stability_error = "force"
 
     def bench_scene(self):
         return self.with_values({"lift.positions": [self["bench.lift_position"]]})

@@ -27,8 +27,7 @@ from foamlib import FoamFile
 from core import units
 from core.record import Failed, RunRecord, outcome
 from foam_cases import quasistatic
-from foam_cases.openfoam import clone, decompose, stage
-from meshes import spheroid
+from foam_cases.openfoam import stage
 
 TEMPLATE = Path(__file__).with_name("lift")
 ITERATION_LIMIT = 3000              # SIMPLE iterations of one solve
@@ -43,30 +42,13 @@ def coarse_cells(scene) -> int:
 
 
 def write_case(scene, case_dir: Path, across: int, np_ranks: int) -> None:
-    clone(TEMPLATE, case_dir)
-    um = units.LENGTH
-    length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
-    cell = min(width, height) / across
-    level = scene["foam.surface_level"]
-    mesh = FoamFile(case_dir / "system/blockMeshDict")
-    mesh["L"], mesh["W"], mesh["H"] = length, width, height
-    mesh["nx"], mesh["ny"], mesh["nz"] = (max(1, round(s / cell)) for s in (length, width, height))
-    snappy = FoamFile(case_dir / "system/snappyHexMeshDict")
-    snappy["castellatedMeshControls", "refinementSurfaces", "particle", "level"] = [level, level]
-    snappy["castellatedMeshControls", "locationInMesh"] = [0.5013 * cell, 0.5017 * cell, 0.5019 * cell]
-    centre = np.asarray(scene["particle.center"], float)
-    (case_dir / "constant/triSurface").mkdir(exist_ok=True)
-    spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
-                       spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um,
-                                        scene["particle.axis"]))
-    control = FoamFile(case_dir / "system/controlDict")
-    control["functions", "forces", "CofR"] = centre.tolist()
-    control["functions", "forces", "rhoInf"] = scene["fluid.density"]
-    control["startFrom"] = "latestTime"
-    FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
+    """The duct with `across` background cells across its short side, restarting each solve from
+    the last, and the scene's body force."""
+    quasistatic.write_body_case(TEMPLATE, scene, case_dir, scene.short_side * units.LENGTH / across,
+                                scene["particle.axis"], np_ranks)
+    FoamFile(case_dir / "system/controlDict")["startFrom"] = "latestTime"
     FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
         [[scene.body_force, 0.0, 0.0], 0.0]
-    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
 
 
 def latest_time(case_dir: Path) -> str:

@@ -31,12 +31,12 @@ def orientations(scene) -> np.ndarray:
     return np.linspace(0, np.pi / 2, scene["foam.orientations"])
 
 
-def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
-    """Clone the template and size it from the scene; the particle's axis at angle phi."""
-    clone(TEMPLATE, case_dir)
+def write_body_case(template: Path, scene, case_dir: Path, cell: float, axis, np_ranks: int) -> None:
+    """Clone a body-fitted template (a blockMesh box of cubes of side `cell` [um], snappyHexMesh
+    around the scene's particle with its major axis along `axis`) and size it from the scene."""
+    clone(template, case_dir)
     um = units.LENGTH
     length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
-    cell = height / scene["foam.cells_across"]
     mesh = FoamFile(case_dir / "system/blockMeshDict")
     mesh["L"], mesh["W"], mesh["H"] = length, width, height
     mesh["nx"], mesh["ny"], mesh["nz"] = (max(1, round(s / cell)) for s in (length, width, height))
@@ -47,13 +47,18 @@ def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
     centre = np.asarray(scene["particle.center"], float)
     (case_dir / "constant/triSurface").mkdir(exist_ok=True)       # (git keeps no empty folder)
     spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
-                       spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um,
-                                        [np.cos(phi), 0.0, np.sin(phi)]))
+                       spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um, axis))
     control = FoamFile(case_dir / "system/controlDict")
     control["functions", "forces", "CofR"] = centre.tolist()
     control["functions", "forces", "rhoInf"] = scene["fluid.density"]
     FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
     decompose(case_dir, np_ranks, [np_ranks, 1, 1])
+
+
+def write_case(scene, case_dir: Path, phi: float, np_ranks: int) -> None:
+    """The Couette cell with the particle's axis at angle phi in the x-z plane."""
+    write_body_case(TEMPLATE, scene, case_dir, scene["channel.height"] * units.LENGTH / scene["foam.cells_across"],
+                    [np.cos(phi), 0.0, np.sin(phi)], np_ranks)
 
 
 def mesh(case_dir: Path) -> dict:

@@ -70,16 +70,22 @@ def stub():
         doc = "a number to hit (test stub)"
         observable = "number"
         walls = ("z",)
-        keys = {"flow.target": scenes.key("float", None, "target: the exact answer", scenes.positive)}
+        keys = {"flow.target": scenes.key("float", None, "target: the exact answer", scenes.positive),
+                "flow.more_targets": scenes.key("vector", [], "target: further answers, each its own case")}
         u_max = decay_time = reynolds = 1.0
         error_name, stability_error = "relative error", "relative"
 
         def auto_end_time(self):
             return 1.0
 
+        def cases(self):
+            more = self["flow.more_targets"]
+            return [(f"t{v:g}", {"flow.target": v, "flow.more_targets": []}) for v in [self["flow.target"], *more]] \
+                if more else []
+
         def judge(self, record, raw, run_dir, label):
             record.errors["relative"] = abs(raw["value"] / self["flow.target"] - 1)
-            return raw["value"], f"value {raw['value']:.6g}"
+            return {"value": raw["value"]}, f"value {raw['value']:.6g}"
 
         def bench_row(self, record):
             return {"error": record.errors.get("relative")}
@@ -103,7 +109,10 @@ def stub():
         keys = {"counter.cells": scenes.key("int", 8, "counter: resolution", (lambda v: v >= 2, ">= 2")),
                 "bench.counter_cells": scenes.key("vector", [4, 8, 16], "bench: counter resolutions")}
 
+        runs = []
+
         def run(self, scene, run_dir, np_ranks=1, say=print):
+            self.runs.append(scene["flow.target"])
             record = RunRecord(method="counter", counts={"cells": scene["counter.cells"]})
             with outcome(record):
                 value = scene["flow.target"] * (1 + 1 / scene["counter.cells"] ** 2)
@@ -112,7 +121,7 @@ def stub():
         def bench_levels(self, scene):
             return [(f"n{int(n)}", {"counter.cells": int(n)}, 1 / n) for n in scene["bench.counter_cells"]]
 
-    yield
+    yield Counter
     scenes.SCHEMA.clear(), scenes.SCHEMA.update(before[0])
     scenes.KINDS.clear(), scenes.KINDS.update(before[1])
     scenes.METHODS[:] = before[2]
@@ -127,13 +136,33 @@ def test_a_new_scenario_and_engine_run_through_run_compare_and_bench(stub, tmp_p
     record = json.loads((tmp_path / "run/summary.json").read_text())["record"]
     assert record["errors"]["relative"] == pytest.approx(1 / 64)
     assert main(["compare", str(scene_file), "--out", str(tmp_path / "compare")]) == 0
-    assert json.loads((tmp_path / "compare/summary.json").read_text())["values"]["counter"] == pytest.approx(2 / 64 + 2)
+    assert json.loads((tmp_path / "compare/summary.json").read_text())["values"]["counter"]["value"] == \
+        pytest.approx(2 / 64 + 2)
     assert main(["bench", str(scene_file), "--out", str(tmp_path / "bench")]) == 0
     bench = json.loads((tmp_path / "bench/summary.json").read_text())
     assert bench["observed_order"]["counter"] == pytest.approx(2.0, rel=1e-6)
     assert [r["level"] for r in bench["rows"]] == ["n4", "n8", "n16"]
     # the engines that do not support the new kind are refused by name
     assert main(["run", str(scene_file), "--method", "sph"]) == 2
+
+
+def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_path, capsys):
+    """What a cluster array job does: each task runs one case into the shared folder; then one
+    `compare --resume` reads the finished cases back, runs the missing ones, and reports."""
+    scene_file = tmp_path / "targets.toml"
+    scene_file.write_text('[channel]\nwidth = 1e-5\nheight = 1e-5\nlength = 1e-5\n[flow]\nkind = "target"\n'
+                          'target = 2.0\nmore_targets = [3.0, 5.0]\n[compare]\nmethods = ["counter"]\n')
+    out = tmp_path / "line"
+    assert main(["run", str(scene_file), "--method", "counter", "--case", "1", "--out", str(out)]) == 0
+    assert stub.runs == [3.0] and (out / "counter/t3/summary.json").exists()
+    assert main(["run", str(scene_file), "--method", "counter", "--case", "1", "--out", str(out)]) == 2  # no overwrite
+    assert main(["run", str(scene_file), "--method", "counter", "--case", "3", "--out", str(out)]) == 2
+    assert "--case 3: the scene has 3 cases, allowed: 0..2" in capsys.readouterr().err
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume"]) == 0
+    assert stub.runs == [3.0, 2.0, 5.0]                       # t3 was read back, not rerun
+    values = json.loads((out / "summary.json").read_text())["values"]["counter"]
+    assert [v["value"] for v in values] == pytest.approx([2 + 2 / 64, 3 + 3 / 64, 5 + 5 / 64])
+    assert "t3 (2/3) already finished" in capsys.readouterr().err
 
 
 def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):
