@@ -256,7 +256,7 @@ class Lift(Duct, kind="lift"):
             f"prolate a = {a * 1e6:.3g} um, b = {b * 1e6:.3g} um (lambda = {a / b:.3g}), logrolling, equal-volume "
             f"radius {self.radius * 1e6:.3g} um")
         positions = sorted({p for c in curves.values() for p in c["position"]})
-        head = ["position", "wall distance [um]"] + [labels[m] for m in curves]
+        head = ["position", "centre to wall [um]"] + [labels[m] for m in curves]
         ref = self.reference_at(np.array(positions)) if self.reference() is not None else None
         if ref is not None:
             head.append("Hood et al. c4 + (a/H) c5")
@@ -297,8 +297,8 @@ class Lift(Duct, kind="lift"):
                 '<p><img src="lift.png" alt="lift coefficient along the line"></p>'
                 f"<h2>Equilibria</h2><table>{''.join(eq_rows)}</table><table>{''.join(cmp_rows)}</table>"
                 "<p>Uncertainty: SPH, the standard error of the time average (block averages); mesh, the change "
-                "between the two surface refinement levels. An equilibrium's uncertainty follows from those of the "
-                "two positions around its crossing.</p>"
+                "from a mesh with 3/4 of the background cells. An equilibrium's uncertainty follows from those of "
+                "the two positions around its crossing.</p>"
                 f"<h2>Runs</h2><table>{''.join(runs)}</table>"
                 "<p>Each position is its own run folder under each method's; machine-readable: summary.json.</p>")
 
