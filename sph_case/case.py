@@ -318,8 +318,10 @@ def _new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -
     return record
 
 
-def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say) -> LogParser:
-    """Run `deck` in run_dir, feeding the log's new lines to a parser and `watch(parser)`; classify."""
+def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say,
+             stop: Path | None = None) -> LogParser:
+    """Run `deck` in run_dir, feeding the log's new lines to a parser and `watch(parser)`; classify.
+    The deck's stop file (which the watcher writes), if any, is removed however the run ends."""
     say(f"sph: {record.counts['atoms']} atoms ({record.counts['fluid_atoms']} fluid), "
         f"dt = {dt(scene) * units.TIME:.4g} us, {np_ranks} rank(s), log {run_dir / 'log.lammps'}")
     parsed = LogParser()
@@ -328,8 +330,12 @@ def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int,
         if lines:
             watch(parsed.feed(lines))
 
-    returncode = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite"],
-                             run_dir, "screen.txt", watch=feed, watch_log="log.lammps")
+    try:
+        returncode = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite"],
+                                 run_dir, "screen.txt", watch=feed, watch_log="log.lammps")
+    finally:
+        if stop is not None:
+            stop.unlink(missing_ok=True)
     classify(record, parsed, returncode)
     return parsed
 
@@ -485,10 +491,7 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
     turning = None
     with outcome(record):
-        try:
-            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
-        finally:
-            stop.unlink(missing_ok=True)
+        parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say, stop)
         if "orbit" not in parsed.markers:
             record.message = "end_time reached before the half orbits"
         n_body, *inertia = parsed.body
@@ -563,10 +566,7 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
     raw = None
     with outcome(record):
-        try:
-            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
-        finally:
-            stop.unlink(missing_ok=True)
+        parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say, stop)
         col = parsed.table()
         kept = col["Time"] >= transient
         stats = statistics.block_average(col[column][kept])
