@@ -89,20 +89,20 @@ def outcome(record: RunRecord):
         record.wall_time_s = time.perf_counter() - start
 
 
-def _clean(value):
+def clean(value):
     """JSON has no NaN/inf: write null for them so other tools can read summary.json."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
+        return {str(k): clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [clean(v) for v in value]
     if hasattr(value, "tolist"):          # numpy arrays and scalars
-        return _clean(value.tolist())
+        return clean(value.tolist())
     return value
 
 
 def write_summary(run_dir: Path, summary: dict[str, Any]) -> Path:
     path = Path(run_dir) / "summary.json"
-    path.write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    path.write_text(json.dumps(clean(summary), indent=2) + "\n")
     return path

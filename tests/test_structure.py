@@ -163,6 +163,12 @@ def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_pat
     values = json.loads((out / "summary.json").read_text())["values"]["counter"]
     assert [v["value"] for v in values] == pytest.approx([2 + 2 / 64, 3 + 3 / 64, 5 + 5 / 64])
     assert "t3 (2/3) already finished" in capsys.readouterr().err
+    # a case killed before its summary is moved aside (logs kept) and rerun; other settings are refused
+    (out / "counter/t5/summary.json").unlink()
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume"]) == 0
+    assert stub.runs[-1] == 5.0 and len(list((out / "counter").glob("t5.unfinished-*"))) == 1
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "counter.cells=16"]) == 2
+    assert "was run with counter.cells = 8, not 16: choose another --out" in capsys.readouterr().err
 
 
 def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):

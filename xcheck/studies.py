@@ -55,27 +55,41 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1, resume: boo
     return record, result
 
 
-def finished(run_dir: Path):
-    """(record, result) of a finished run folder, or None."""
+STUDY_SECTIONS = ("compare", "bench", "stability")     # settings of studies, not of one run
+
+
+def finished(run_dir: Path, scene):
+    """(record, result) of a finished run of this scene in run_dir, or None where there is none.
+    A folder run with other settings is refused (resume never mixes scenes); one whose run did
+    not finish is moved aside, logs kept, for the rerun."""
     path = Path(run_dir) / "summary.json"
-    if not path.exists():
+    if not Path(run_dir).exists():
         return None
-    summary = json.loads(path.read_text())
-    if summary.get("status") != "ok" or "result" not in summary:
-        return None
-    return records.RunRecord(**summary["record"]), summary["result"]
+    summary = json.loads(path.read_text()) if path.exists() else {}
+    if summary.get("status") == "ok" and "result" in summary:
+        stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
+        changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
+                         and k.split(".")[0] not in STUDY_SECTIONS)
+        if changed:
+            raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
+                                      f"not {wanted.get(changed[0])!r}: choose another --out")
+        return records.RunRecord(**summary["record"]), summary["result"]
+    aside = Path(f"{run_dir}.unfinished-{time.strftime('%Y%m%d-%H%M%S')}")
+    Path(run_dir).rename(aside)
+    say(f"resume: {run_dir} did not finish ({summary.get('status', 'no summary')}); moved to {aside}, rerunning")
+    return None
 
 
 def _run_cases(scene, method: str, run_dir: Path, np_ranks: int, resume: bool):
     runs = []
     for k, (label, overrides) in enumerate(scene.cases()):
-        folder = run_dir / label
-        done = finished(folder) if resume else None
+        folder, case = run_dir / label, scene.with_values(overrides)
+        done = finished(folder, case) if resume else None
         if done:
             say(f"{method}: case {label} ({k + 1}/{len(scene.cases())}) already finished, read from {folder}")
         else:
             say(f"{method}: case {label} ({k + 1}/{len(scene.cases())})")
-        runs.append(done or run_method(scene.with_values(overrides), method, folder, np_ranks))
+        runs.append(done or run_method(case, method, folder, np_ranks))
         if runs[-1][0].status == "interrupted":
             break
     rec = records.RunRecord(method=method, ranks=np_ranks, status=records.worst([r.status for r, _ in runs]),
