@@ -276,7 +276,7 @@ class Scene:
         return []
 
     def bench_scene(self) -> "Scene":
-        """The scene the bench refines (a lift line: one of its positions)."""
+        """The scene the bench refines and the stability sweep stresses (a lift line: one position)."""
         return self
 
     def derived(self) -> dict[str, Any]:

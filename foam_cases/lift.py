@@ -162,6 +162,5 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
                                    "surface_level": scene["foam.surface_level"],
                                    "zero_drag_residual": best["residual"][0], "zero_torque_residual": best["residual"][1]})
         raw = {"force": best["force_N"], "force_error": abs(best["force_N"] - coarse["force_N"])[scene.line_axis],
-               "uncertainty": f"mesh: change from {coarse_cells(scene)} cells across", "u_p": best["u_p_m_s"],
-               "omega": best["omega_rad_s"]}
+               "uncertainty": f"mesh: change from {coarse_cells(scene)} cells across"}
     return record, raw

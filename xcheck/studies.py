@@ -141,12 +141,12 @@ def bench(scene, run_dir: Path, np_ranks: int = 1) -> dict:
 
 def stability_runs(scene) -> list[tuple[str, dict, float, float, object]]:
     """(method, sweep, column value, row value, scene) of every run of the methods' sweeps."""
-    runs = []
+    runs, base = [], scene.bench_scene()           # a lift line: its bench position only
     for method in scene["compare.methods"]:
-        sweep = ENGINES[method].stability_sweep(scene)
+        sweep = ENGINES[method].stability_sweep(base)
         if sweep:
             (column, xs), (row, ys) = sweep["column"], sweep["row"]
-            runs += [(method, sweep, x, y, scene.with_values({column: x, row: y, **sweep["fixed"]}))
+            runs += [(method, sweep, x, y, base.with_values({column: x, row: y, **sweep["fixed"]}))
                      for y in ys for x in xs]
     return runs
 
