@@ -121,7 +121,7 @@ class Lift(Duct, kind="lift"):
         if "particle.center" in self.given:
             return [f"particle.center = {self['particle.center']!r}: set by lift.positions along lift.line for "
                     "flow.kind = 'lift', allowed: leave it out"]
-        a, b, c = self["particle.semi_axes"]
+        a, b, _ = self["particle.semi_axes"]
         axis = np.asarray(self["particle.axis"]) / np.linalg.norm(self["particle.axis"])
         if a > b and not np.allclose(np.abs(axis), VORTICITY_AXIS[self["lift.line"]]):
             return [f"particle.axis = {self['particle.axis']!r}: a prolate on lift.line = {self['lift.line']!r} is "

@@ -539,7 +539,7 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
     transient = scene["lift.transient"] * scene.decay_time * units.TIME
     column = f"f_body[1][{7 + scene.line_axis}]"
     target = scene["lift.standard_error"] * scene.lift_scale * units.FORCE
-    state = {"checks": 0, "stats": None}
+    state = {"checks": 0}
 
     def watch(parsed):
         if parsed.body is None or not parsed.rows:
@@ -552,7 +552,6 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
         col = parsed.table()
         kept = col["Time"] >= transient
         stats = statistics.block_average(col[column][kept])
-        state["stats"] = stats
         done = kept.sum() and (col["Time"][kept][-1] - transient) >= 2 * scene.decay_time * units.TIME
         if done and stats["plateau"] and stats["standard_error"] <= target and not stop.exists():
             stop.write_text("standard error reached\n")
