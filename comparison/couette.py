@@ -158,10 +158,22 @@ class Couette(Scene, kind="couette"):
             d = rec.to_dict()
             runs.append(report.row([labels[method], rec.status, f"{rec.wall_time_s:.1f}", rec.ranks,
                                     report.size(d), report.notes(d)]))
+        geometry = [report.row(["body", "semi-axes a, b [um]", "lambda", "Jeffery period [us]"], "th"),
+                    self._geometry_row("nominal (the mesh methods' body-fitted surface)", self["particle.semi_axes"][:2])]
+        for method, (rec, _) in results.items():
+            d = rec.to_dict()["diagnostics"]
+            for name, what in (("body_semi_axes_lattice_m", "lattice sites (from the inertia)"),
+                               ("body_semi_axes_effective_m", "effective (calibrated Stokes drag)")):
+                if name in d:
+                    geometry.append(self._geometry_row(f"{labels[method]}: {what}", d[name]))
         body = (f"<p>Spheroid lambda = {self.aspect_ratio:g} in plane Couette flow, shear rate "
                 f"{self['flow.shear_rate']:g} 1/s, 2a/H = {self.confinement:.3g}, Re_p = {self.reynolds:.3g}. "
                 f"Status: <b>{summary['status']}</b>.</p><table>{''.join(rows)}</table>"
                 f"<h2>Runs</h2><table>{''.join(runs)}</table>"
+                f"<h2>Body geometry</h2><table>{''.join(geometry)}</table>"
+                "<p>The SPH body is the lattice sites inside the nominal surface; its effective surface lies "
+                "the calibrated offset inside the lattice body's (sph_case/body_offset.json, `xcheck "
+                "calibrate-bodies`). Jeffery periods are unbounded ones, for the shape only.</p>"
                 '<p><img src="rotation.png" alt="rotation rate against orientation"></p>'
                 "<p>Each method's own folder holds its rotation.csv and rotation.png; machine-readable: "
                 "summary.json.</p>")
@@ -169,6 +181,11 @@ class Couette(Scene, kind="couette"):
         summary["files"] = {"report": "report.html", "plot": "rotation.png"}
         records.write_summary(run_dir, summary)
         return summary
+
+    def _geometry_row(self, what: str, semi_axes) -> str:
+        a, b = semi_axes[0], semi_axes[1]
+        return report.row([what, f"{a * 1e6:.3f}, {b * 1e6:.3f}", f"{a / b:.3f}",
+                           _us(analytic.jeffery_period(a / b, self["flow.shear_rate"]))])
 
     def _plot(self, path: Path, curves: dict, labels: dict) -> None:
         plt = report.pyplot()

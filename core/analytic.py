@@ -1,4 +1,5 @@
-"""Analytic references: rectangular-duct Poiseuille series, plane Poiseuille, Jeffery orbits.
+"""Analytic references: rectangular-duct Poiseuille series, plane Poiseuille, Jeffery orbits,
+Stokes drag on a simple cubic array of spheres.
 
 Duct: body force g along x, half-widths A (y) and B (z), origin at the centre,
   u(y,z) = 16 g A^2/(nu pi^3) sum_{n odd} (-1)^((n-1)/2)/n^3
@@ -86,3 +87,30 @@ def jeffery_aspect_ratio(period, shear_rate):
     """The aspect ratio (> 1) whose unbounded Jeffery period is `period`: lambda + 1/lambda = T gamma / 2 pi."""
     s = period * shear_rate / (2 * np.pi)
     return (s + np.sqrt(max(s * s - 4, 0.0))) / 2
+
+
+# Simple cubic array of spheres, volume fraction c, in Stokes flow (Hasimoto 1959; the series of
+# Sangani & Acrivos 1982, Int. J. Multiphase Flow 8, 343): drag F = 6 pi mu a U K(c), U the
+# superficial velocity (flux per unit area), F the total force per sphere (mean pressure gradient
+# times the cell volume). Terms as (power of c, coefficient) in 1/K; within 0.1% of Zick & Homsy's
+# (1982) exact values up to c = 0.125 (2.008, 2.810, 4.292 at c = 0.027, 0.064, 0.125).
+CUBIC_ARRAY_TERMS = ((0.0, 1.0), (1 / 3, -1.7601), (1.0, 1.0), (2.0, -1.5593), (8 / 3, 3.9799), (10 / 3, -3.0734))
+
+
+def cubic_array_drag_factor(volume_fraction):
+    """K(c) = F / (6 pi mu a U) for a simple cubic array of spheres."""
+    return 1 / sum(k * volume_fraction**p for p, k in CUBIC_ARRAY_TERMS)
+
+
+def cubic_array_radius(force, viscosity, velocity, cell):
+    """The sphere radius whose simple cubic array (period `cell`) has drag `force` per sphere at
+    superficial velocity `velocity`: a K(c(a)) = F / (6 pi mu U), solved by bisection (a K rises with a)."""
+    target = force / (6 * np.pi * viscosity * velocity)
+    lo, hi = 0.0, 0.37 * cell                   # c = 0.2 at a = 0.363 cell
+    for _ in range(100):
+        a = (lo + hi) / 2
+        if a * cubic_array_drag_factor(4 / 3 * np.pi * (a / cell) ** 3) < target:
+            lo = a
+        else:
+            hi = a
+    return (lo + hi) / 2

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core import orientation, process, statistics, units
+from core import analytic, orientation, process, statistics, units
 from core.engine import Engine
 from core.record import Failed, RunRecord, Unstable, outcome
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
@@ -31,6 +31,7 @@ from sph_case import walls
 CHANNEL_DECK = Path(__file__).with_name("channel.lmp")
 COUETTE_DECK = Path(__file__).with_name("couette.lmp")
 LIFT_DECK = Path(__file__).with_name("lift.lmp")
+DRAG_DECK = Path(__file__).with_name("sphere_drag.lmp")
 STOP_FILE = "xcheck.stop"
 ORBIT_SAMPLES = 400             # thermo rows per Jeffery period
 BLOWUP_DENSITY_SPREAD = 0.1     # (rho_max - rho_min)/rho0 far past weak compressibility (~Ma^2)
@@ -63,10 +64,14 @@ def dt_limit(scene) -> float:
     VISCOUS_ACOUSTIC nu/c0^2: once the kernel Reynolds number c0 h/nu passes about 20, fix sph
     grows a bulk density oscillation at the acoustic limit (README, "SPH stability").
     """
-    hs, c0 = h(scene) / 2, sound_speed(scene)
-    limits = [0.25 * hs / c0, VISCOUS_ACOUSTIC * scene.nu / c0**2, 0.125 * hs**2 / scene.nu]
-    if scene.body_force > 0:
-        limits.append(0.25 * math.sqrt(hs / scene.body_force))
+    return stable_step(h(scene), sound_speed(scene), scene.nu, scene.body_force)
+
+
+def stable_step(cutoff: float, c0: float, nu: float, body_force: float = 0.0) -> float:
+    hs = cutoff / 2
+    limits = [0.25 * hs / c0, VISCOUS_ACOUSTIC * nu / c0**2, 0.125 * hs**2 / nu]
+    if body_force > 0:
+        limits.append(0.25 * math.sqrt(hs / body_force))
     return min(limits)
 
 
@@ -318,12 +323,12 @@ def _new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -
     return record
 
 
-def _execute(scene, run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say,
+def _execute(run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, say,
              stop: Path | None = None) -> LogParser:
     """Run `deck` in run_dir, feeding the log's new lines to a parser and `watch(parser)`; classify.
     The deck's stop file (which the watcher writes), if any, is removed however the run ends."""
     say(f"sph: {record.counts['atoms']} atoms ({record.counts['fluid_atoms']} fluid), "
-        f"dt = {dt(scene) * units.TIME:.4g} us, {np_ranks} rank(s), log {run_dir / 'log.lammps'}")
+        f"dt = {record.diagnostics['dt_s'] * units.TIME:.4g} us, {np_ranks} rank(s), log {run_dir / 'log.lammps'}")
     parsed = LogParser()
 
     def feed(lines):
@@ -415,7 +420,7 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
     samples = None
     with outcome(record):
         try:
-            parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say)
+            parsed = _execute(run_dir, deck, record, np_ranks, watch, say)
         except Unstable:
             dump.unlink(missing_ok=True)            # a blow-up is reported, never written out as data
             raise
@@ -443,7 +448,7 @@ def _body_variables(scene, lay: Layout) -> dict[str, str]:
     centre = np.asarray(scene["particle.center"]) * um + lay.shift
     return {"body_x": f"{centre[0]:.10g}", "body_y": f"{centre[1]:.10g}", "body_z": f"{centre[2]:.10g}",
             "axis_x": f"{axis[0]:.10g}", "axis_y": f"{axis[1]:.10g}", "axis_z": f"{axis[2]:.10g}",
-            "body_a": f"{a:.10g}", "body_b": f"{b:.10g}"}
+            "body_a": f"{a:.10g}", "body_b": f"{b:.10g}", "body_pairs": scene["sph.body_pairs"]}
 
 
 def write_rotation_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
@@ -491,7 +496,7 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
     turning = None
     with outcome(record):
-        parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say, stop)
+        parsed = _execute(run_dir, deck, record, np_ranks, watch, say, stop)
         if "orbit" not in parsed.markers:
             record.message = "end_time reached before the half orbits"
         n_body, *inertia = parsed.body
@@ -502,6 +507,11 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
         record.counts["fluid_atoms"] -= int(n_body)          # the body was carved out of the fluid lattice
         record.diagnostics.update({"aspect_ratio_lattice": a_lat / b_lat,
                                    "body_semi_axes_lattice_m": [a_lat / um, b_lat / um]})
+        offset = walls.body_offset(h(scene), spacing(scene), scene["particle.semi_axes"][1])
+        if offset is not None:              # the calibrated hydrodynamic surface (sph_case/walls.py)
+            a_eff, b_eff = a_lat / um + offset, b_lat / um + offset
+            record.diagnostics.update({"body_semi_axes_effective_m": [a_eff, b_eff],
+                                       "aspect_ratio_effective": a_eff / b_eff})
         col = parsed.table()
         image = np.column_stack([col[f"f_body[1][{k}]"] for k in (26, 27, 28)])
         box = np.array([lay.x.box, lay.y.box, lay.z.box])
@@ -565,7 +575,7 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
     raw = None
     with outcome(record):
-        parsed = _execute(scene, run_dir, deck, record, np_ranks, watch, say, stop)
+        parsed = _execute(run_dir, deck, record, np_ranks, watch, say, stop)
         col = parsed.table()
         kept = col["Time"] >= transient
         stats = statistics.block_average(col[column][kept])
@@ -589,6 +599,101 @@ def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
         raw = {"force": force, "force_error": stats["standard_error"] / units.FORCE,
                "uncertainty": f"SPH: standard error over {record.diagnostics['averaging_time_s'] * 1e6:.0f} us"}
     return record, raw
+
+
+DRAG_VELOCITY = 0.01            # m/s: superficial velocity of the drag calibration (Re_a ~ 0.01)
+DRAG_COMPRESSION = 1e-3         # Stokes pressure scale mu U K / a as a fraction of rho c0^2
+DRAG_SETTLED = 1e-3             # steady: mean superficial velocity changed less than this from one decay time to the next
+DRAG_MAX_DECAYS = 40            # decay times before the drag run gives up
+
+
+def drag_cell(cutoff: float, dx: float, radius: float) -> int:
+    """Lattice spacings along the periodic cube's side: at least 4 radii and 3 h, an even number
+    (the sphere's centre on a lattice vertex)."""
+    n = math.ceil(max(4 * radius, 3 * cutoff) / dx - 1e-9)
+    return n + n % 2
+
+
+def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_ranks: int = 1, say=print,
+                    density: float = 1000.0, viscosity: float = 1e-3):
+    """A held sphere of lattice particles (sites within `radius` of the cube's centre) in a periodic
+    cube, fluid driven by a body force until the superficial velocity is steady; (RunRecord, result).
+
+    The cube is one cell of a simple cubic array, so the exact drag is known (core.analytic); the
+    result is the radius of the array whose drag matches, next to the nominal and lattice radii.
+    The deck's viscosity is calibrated as the scenes' is (Morris' effective viscosity = nominal)."""
+    um, nu = units.LENGTH, viscosity / density
+    n = drag_cell(cutoff, dx, radius)
+    cell = n * dx
+    sites = (np.arange(n) + 0.5) * dx - cell / 2
+    r2 = sites[:, None, None] ** 2 + sites[None, :, None] ** 2 + sites[None, None, :] ** 2
+    body_atoms = int(np.count_nonzero(r2 < radius**2))
+    fraction = 4 / 3 * np.pi * (radius / cell) ** 3
+    drag_factor = analytic.cubic_array_drag_factor(fraction)
+    force = 6 * np.pi * viscosity * radius * DRAG_VELOCITY * drag_factor     # aimed at, per sphere
+    g = force / (density * cell**3)                   # mean pressure gradient = rho g on the fluid
+    c0 = math.sqrt(nu * DRAG_VELOCITY * drag_factor / (radius * DRAG_COMPRESSION))
+    step = stable_step(cutoff, c0, nu, g)
+    # the slower of the box's viscous decay and the fluid's braking by the sphere's drag
+    decay = max(cell**2 / (4 * np.pi**2 * nu), density * cell**3 / (6 * np.pi * viscosity * radius * drag_factor))
+    check = max(10, math.ceil(decay / step / 10) * 10)
+    mu_deck = viscosity / walls.viscosity_ratio(cutoff, dx)
+    mass = density * dx**3
+    values = {"dx": dx * um, "cell": cell * um, "centre": cell / 2 * um, "radius": radius * um,
+              "particle_mass": mass * units.KG, "rho0": density * units.DENSITY, "c0": c0 * units.VELOCITY,
+              "mu": mu_deck * units.VISCOSITY, "h": cutoff * um, "skin": NEIGHBOUR_SKIN * cutoff * um,
+              "g": g * units.ACCELERATION, "dt": step * units.TIME, "max_spread": BLOWUP_DENSITY_SPREAD,
+              "check_every": check, "progress_every": check // 10, "max_chunks": DRAG_MAX_DECAYS, "stop_file": STOP_FILE}
+    deck = run_dir / "in.drag.lmp"
+    deck.write_text(f"# sphere drag calibration: h = {cutoff * um:g} um, dx = {dx * um:.4g} um, "
+                    f"radius {radius * um:g} um, written by xcheck (units micro)\n"
+                    + "".join(f"variable        {k} index {v:.10g}\n" if not isinstance(v, str) else
+                              f"variable        {k} index {v}\n" for k, v in values.items())
+                    + "\n" + DRAG_DECK.read_text())
+    record = RunRecord(method="sph", ranks=np_ranks, counts={"atoms": n**3, "fluid_atoms": n**3 - body_atoms,
+                                                              "body_atoms": body_atoms},
+                       files={"deck": deck.name, "log": "log.lammps", "screen": "screen.txt"})
+    record.diagnostics.update({"dt_s": step, "sound_speed_m_s": c0, "cell_m": cell})
+    stop = run_dir / STOP_FILE
+    velocity_scale = mass * units.KG / (density * units.DENSITY * (cell * um) ** 3)   # sum vx -> superficial
+    state = {"checks": 0, "last": None}
+
+    def chunk_mean(parsed, chunk):
+        """Superficial velocity averaged over the rows of one decay time (the flow keeps a little noise)."""
+        col = parsed.table()
+        rows = (col["Step"] > (chunk - 1) * check) & (col["Step"] <= chunk * check)
+        return float(np.mean(col["c_momentum"][rows])) * velocity_scale
+
+    def watch(parsed):
+        if not parsed.rows:
+            return
+        chunks = int(parsed.rows[-1][0] // check)
+        if chunks <= state["checks"]:
+            return
+        state["checks"] = chunks
+        u = chunk_mean(parsed, chunks)
+        if state["last"] is not None and abs(u - state["last"]) < DRAG_SETTLED * abs(u) and not stop.exists():
+            stop.write_text("steady\n")
+        say(f"sph drag: t = {parsed.rows[-1][1]:7.2f} us, superficial velocity {u:.6g} m/s"
+            + ("" if state["last"] is None else f" (changed {abs(u / state['last'] - 1):.2e})"))
+        state["last"] = u
+
+    result = None
+    with outcome(record):
+        parsed = _execute(run_dir, deck, record, np_ranks, watch, say, stop)
+        if "steady" not in parsed.markers:
+            raise Failed("sphere drag: the superficial velocity did not settle within the planned steps")
+        col = parsed.table()
+        last = col["Step"] > col["Step"][-1] - check
+        u = float(np.mean(col["c_momentum"][last])) * velocity_scale
+        drag = float(np.mean(col["c_drag"][last])) / units.FORCE
+        effective = analytic.cubic_array_radius(density * g * cell**3, viscosity, u, cell)
+        result = {"radius_m": radius, "effective_radius_m": effective,
+                  "lattice_radius_m": (3 * body_atoms / (4 * np.pi)) ** (1 / 3) * dx,
+                  "superficial_velocity_m_s": u, "cell_m": cell, "volume_fraction": fraction,
+                  # the fluid's body force is all the sphere can balance: a check of steadiness
+                  "drag_balance": drag / (record.counts["fluid_atoms"] * mass * g)}
+    return record, result
 
 
 PROBE = """
@@ -651,6 +756,10 @@ class Sph(Engine, method="sph"):
         "sph.viscosity_treatment": key("str", "calibrated", "calibrated: the deck's viscosity divided by the "
                                        "measured effective/nominal ratio of Morris' term at this h/dx; none: as is",
                                        choices=("calibrated", "none")),
+        "sph.body_pairs": key("str", "excluded", "interacting: the pair forces between particles of the rigid body "
+                              "are computed (Morris' viscous term then vanishes on each body particle in a rigid "
+                              "rotation); excluded: left out (the pressure forces cancel inside a rigid body)",
+                              choices=("interacting", "excluded")),
         "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                    "particle, else 3 h, enough for x-invariant flow)", positive),
         "bench.sph_refinements": key("vector", [1.5, 1.0, 0.75], "bench: SPH spacing and h scaled by these "

@@ -1,4 +1,5 @@
-"""Wall treatment of the SPH path: the stored offset of stock fixed-particle walls.
+"""Calibrations of the SPH path: the stored offset of stock fixed-particle walls, and the
+effective size of a body made of lattice particles.
 
 Stock LAMMPS walls (fixed SPH particles, v = 0, `fix sph/stationary`) act as if the no-slip
 plane lay a distance delta outside the plane midway between the last fluid and first wall
@@ -12,6 +13,15 @@ reads and writes the table (`wall_offset.json`). It is never fitted to the run b
 The same parabola fit gives the effective viscosity of Morris' term on the lattice, a function
 of h/dx alone (1.031, 1.012, 1.010 at h/dx = 2, 3, 4; 1.012 at h/dx = 3 for a second h). With
 `sph.viscosity_treatment = "calibrated"` the deck's viscosity is divided by it.
+
+Bodies (`xcheck calibrate-bodies`, `body_offset.json`): a held sphere of lattice sites within
+radius a, in Stokes flow through a periodic cube (one cell of a simple cubic array, whose drag
+is known exactly), has the drag of a sphere of radius a_lattice + delta, a_lattice the radius of
+the sphere with the lattice body's volume; delta = h f(h/dx, a/h) came out -0.17 to -0.18 h at
+every size and at h/dx = 3 and 4 (the walls' offset is 0.20-0.21 h), so the hydrodynamic surface
+lies that far inside the particles' own. A spheroid's effective semi-axes are its lattice
+semi-axes (from its inertia) plus the delta of a sphere of its minor semi-axis. Stated next to
+the nominal geometry in the records; the body that is built is not changed by it.
 """
 from __future__ import annotations
 
@@ -23,6 +33,7 @@ import numpy as np
 from core.scene import InputError
 
 TABLE = Path(__file__).with_name("wall_offset.json")
+BODY_TABLE = Path(__file__).with_name("body_offset.json")
 
 
 class CalibrationError(InputError):
@@ -60,8 +71,30 @@ def _interpolate(quantity: str, h: float, spacing: float) -> float:
     return float(np.interp(ratio, ratios, [p[quantity] for p in points]))
 
 
-def write_table(table: dict, copy_to: Path | None = None) -> None:
+def body_offset(h: float, spacing: float, size: float) -> float | None:
+    """Effective minus lattice radius [m] of a lattice sphere of nominal radius `size`, interpolated
+    in a/h and dx/h among the measured points; None outside them (or with no table)."""
+    if not BODY_TABLE.exists():
+        return None
+    points = json.loads(BODY_TABLE.read_text())["points"]
+    rows = {}
+    for p in points:
+        rows.setdefault(p["h_over_dx"], []).append((p["radius_over_h"], p["lattice_offset_over_h"]))
+    ratios = sorted(rows)
+    h_over_dx = h / spacing
+    if not ratios[0] - 1e-6 <= h_over_dx <= ratios[-1] + 1e-6:
+        return None
+    per_ratio = []
+    for ratio in ratios:
+        sizes, offsets = zip(*sorted(rows[ratio]))
+        if not sizes[0] - 1e-9 <= size / h <= sizes[-1] + 1e-9:
+            return None
+        per_ratio.append(np.interp(size / h, sizes, offsets))
+    return h * float(np.interp(1 / h_over_dx, [1 / r for r in reversed(ratios)], list(reversed(per_ratio))))
+
+
+def write_table(table: dict, copy_to: Path | None = None, path: Path = TABLE) -> None:
     text = json.dumps(table, indent=2) + "\n"
-    TABLE.write_text(text)
+    path.write_text(text)
     if copy_to is not None:
         Path(copy_to).write_text(text)

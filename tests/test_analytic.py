@@ -48,3 +48,18 @@ def test_body_force_for_reynolds_matches_shah_and_london(width, fanning_re):
     d_h = 2 * width * H / (width + H)
     expected = 2 * fanning_re * 50 * NU**2 / d_h**3
     assert analytic.body_force_for_reynolds(50, width, H, NU) == pytest.approx(expected, rel=2e-4)
+
+
+@pytest.mark.parametrize("fraction, zick_homsy", [(0.027, 2.008), (0.064, 2.810), (0.125, 4.292)])
+def test_cubic_array_drag_matches_zick_and_homsy(fraction, zick_homsy):
+    assert analytic.cubic_array_drag_factor(fraction) == pytest.approx(zick_homsy, rel=1e-3)
+
+
+def test_cubic_array_drag_tends_to_stokes_for_a_dilute_array():
+    assert analytic.cubic_array_drag_factor(1e-9) == pytest.approx(1.0, abs=2e-3)
+
+
+def test_cubic_array_radius_inverts_the_drag():
+    mu, u, cell, a = 1e-3, 0.01, 6e-6, 1.5e-6
+    force = 6 * np.pi * mu * a * u * analytic.cubic_array_drag_factor(4 / 3 * np.pi * (a / cell) ** 3)
+    assert analytic.cubic_array_radius(force, mu, u, cell) == pytest.approx(a, rel=1e-9)

@@ -90,6 +90,19 @@ def test_wall_calibration_reproduces_the_stored_table(tmp_path):
     assert 0.15 < fit["offset_over_h"] < 0.3          # ~0.2 h, as seen in the probes
 
 
+def test_body_calibration_reproduces_the_stored_table(tmp_path):
+    """The smallest calibration sphere rerun (about 3 s): the drag balances the driving force, the
+    effective radius lies inside the lattice body as the table says, and the table still holds."""
+    h = studies.BODY_CALIBRATION_H
+    radius = studies.BODY_SIZES[0] * h
+    record, result = sph.run_sphere_drag(tmp_path, h, h / 3, radius, say=lambda _: None)
+    assert record.status == "ok", record.message
+    assert result["drag_balance"] == pytest.approx(1.0, abs=5e-3)
+    offset = result["effective_radius_m"] - result["lattice_radius_m"]
+    assert -0.25 * h < offset < -0.1 * h                # the walls' offset is about 0.2 h
+    assert offset == pytest.approx(walls.body_offset(h, h / 3, radius), abs=0.01 * h)
+
+
 def test_throughput_probe_counts_the_skin(duct, tmp_path):
     """A neighbour skin of 0.25 h lists pairs out to 1.25 h, so about (1/1.25)^3 = 51% of them are
     inside the kernel."""

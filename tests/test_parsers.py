@@ -145,3 +145,12 @@ def test_one_mapping_of_outcomes_to_statuses(error, status):
     with outcome(record):
         raise error
     assert record.status == status and record.wall_time_s >= 0
+
+
+def test_body_offset_is_read_inside_the_calibrated_range_only():
+    from sph_case import walls
+    h = 2e-6
+    inside = walls.body_offset(h, h / 3, 1.5e-6)
+    assert inside is not None and -0.25 * h < inside < -0.1 * h
+    assert walls.body_offset(h, h / 3, 0.2e-6) is None          # a/h = 0.1: below the measured sizes
+    assert walls.body_offset(h, h / 2, 1.5e-6) is None          # h/dx = 2: not calibrated

@@ -5,6 +5,7 @@
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck calibrate-walls [--np N] [--out DIR]
+    xcheck calibrate-bodies [--np N] [--out DIR]
     xcheck throughput SCENE.toml... [--ranks 1 2] [--steps N] [--out DIR]
     xcheck schema
 
@@ -87,6 +88,11 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_calibrate_bodies(args) -> int:
+    studies.calibrate_bodies(records.new_run_dir(args.out, RESULTS, "body-calibration"), args.np)
+    return 0
+
+
 def cmd_throughput(args) -> int:
     loaded = [xcheck.load(path, args.set) for path in args.scenes]
     studies.check_all([(scene, ["sph"]) for scene in loaded])
@@ -127,6 +133,11 @@ def parser() -> argparse.ArgumentParser:
     cal.add_argument("--np", type=int, default=1)
     cal.add_argument("--out")
     cal.set_defaults(func=cmd_calibrate)
+    bodies = sub.add_parser("calibrate-bodies", help="measure the SPH body's effective size (Stokes drag of a "
+                            "held sphere in a periodic cube; writes sph_case/body_offset.json)")
+    bodies.add_argument("--np", type=int, default=1)
+    bodies.add_argument("--out")
+    bodies.set_defaults(func=cmd_calibrate_bodies)
     speed = sub.add_parser("throughput", help="SPH atom-steps per second of each scene on 1 and 2 ranks, and "
                            "the fraction of listed pairs inside the kernel")
     speed.add_argument("scenes", nargs="+")

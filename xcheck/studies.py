@@ -252,3 +252,47 @@ def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
                                     "wall_time_s": time.perf_counter() - start})
     say(f"calibration table: {walls.TABLE}")
     return table
+
+
+# --- the SPH body calibration: Stokes drag on a held lattice sphere in a periodic cube -----------
+BODY_CALIBRATION_H = 2e-6
+BODY_RATIOS = (3.0, 4.0)                            # h/dx (at 2 a small body leaks: no steady drag)
+BODY_SIZES = (0.75, 1.0, 1.5, 2.0)    # radius / h (a 0.5 h sphere of 8 particles never settles)
+
+
+def calibrate_bodies(run_dir: Path, np_ranks: int = 1) -> dict:
+    """Effective radius of lattice spheres at every h/dx and radius/h; store the table."""
+    from sph_case import case as sph, walls
+
+    start = time.perf_counter()
+    points = []
+    for ratio in BODY_RATIOS:
+        for size in BODY_SIZES:
+            h, radius = BODY_CALIBRATION_H, size * BODY_CALIBRATION_H
+            folder = run_dir / f"sphere-r{ratio:g}-a{size:g}h"
+            folder.mkdir(parents=True)
+            record, result = sph.run_sphere_drag(folder, h, h / ratio, radius, np_ranks, say=lambda s: None)
+            records.write_summary(folder, {"command": "calibrate-bodies", "status": record.status,
+                                           "record": record.to_dict(), "result": result})
+            if record.status != "ok":
+                raise walls.CalibrationError(f"body calibration {folder.name} {record.status}: {record.message}")
+            offset = result["effective_radius_m"] - radius
+            points.append({"h_over_dx": ratio, "radius_over_h": size, "offset_over_h": offset / h,
+                           "lattice_offset_over_h": (result["effective_radius_m"] - result["lattice_radius_m"]) / h,
+                           **result, "wall_time_s": record.wall_time_s, "atoms": record.counts["atoms"],
+                           "body_atoms": record.counts["body_atoms"], "steps": record.diagnostics["steps"]})
+            say(f"body calibration h/dx = {ratio:g}, a = {size:g} h: effective radius "
+                f"{result['effective_radius_m'] / radius:.4f} a (offset {offset / h:+.4f} h; lattice "
+                f"{result['lattice_radius_m'] / radius:.4f} a, offset from it "
+                f"{points[-1]['lattice_offset_over_h']:+.4f} h), drag balance {result['drag_balance']:.4f}, "
+                f"{record.wall_time_s:.1f} s")
+    table = {"what": "effective radius of a held sphere of lattice particles (sites within the nominal "
+                     "radius): the radius of the simple cubic array of spheres with the same Stokes drag "
+                     "(Sangani & Acrivos 1982), cell side max(4 a, 3 h)",
+             "command": "make calibrate  (xcheck calibrate-bodies)", "date": time.strftime("%Y-%m-%d"),
+             "h_m": BODY_CALIBRATION_H, "points": points}
+    walls.write_table(table, copy_to=run_dir / "body_offset.json", path=walls.BODY_TABLE)
+    records.write_summary(run_dir, {"command": "calibrate-bodies", "status": "ok", "table": table,
+                                    "wall_time_s": time.perf_counter() - start})
+    say(f"body calibration table: {walls.BODY_TABLE}")
+    return table
