@@ -6,7 +6,7 @@
 #   make run SCENE=... METHOD=sph|foam [SET=...] [NP=2]
 #   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
 #   make stability SCENE=... [SET=...] SPH stability sweep over time step and sound speed
-#   make calibrate                 re-measure the SPH wall offset (sph_case/wall_offset.json)
+#   make calibrate                 re-measure the SPH wall offset and body offset (sph_case/*_offset.json)
 #   make throughput                SPH atom-steps/s of every shipped scene on 1 and 2 ranks
 
 PYTHON ?= python3
@@ -59,6 +59,7 @@ stability: setup
 
 calibrate: setup
 	$(BIN)/xcheck calibrate-walls --np 1
+	$(BIN)/xcheck calibrate-bodies --np $(NP)
 
 throughput: setup
 	$(BIN)/xcheck throughput scenes/*.toml --ranks 1 2

@@ -22,8 +22,9 @@ class Couette(Scene, kind="couette"):
     doc = "plates at z = 0 and H moving at -+U, periodic in x and y, a particle turning in the shear"
     observable = "rotation"
     walls = ("z",)
-    # measured: at 10 a jeffery_l3 run drifted past 10% density spread within half an orbit
-    defaults = {"sph.sound_speed_factor": 20.0}
+    # measured: at 10 a jeffery_l3 run drifted past 10% density spread within half an orbit; a
+    # turning body needs its own pairs (Morris' viscous term) and its calibrated size (README)
+    defaults = {"sph.sound_speed_factor": 20.0, "sph.body_pairs": "interacting", "sph.body_treatment": "calibrated"}
     keys = {
         "flow.shear_rate": key("float", None, "couette: shear rate 2U/H [1/s]", (lambda v: v > 0, "> 0")),
         "run.half_orbits": key("int", 1, "couette: stop after the particle has turned this many half Jeffery "

@@ -440,9 +440,58 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool =
     return record, samples
 
 
-def _body_variables(scene, lay: Layout) -> dict[str, str]:
+def lattice_body(lay: Layout, centre: np.ndarray, axis: np.ndarray, a: float, b: float) -> np.ndarray:
+    """The lattice sites the deck makes the body (inside the spheroid: centre in deck um, unit
+    axis, semi-axes a, b in um), relative to the centre."""
+    grids, reach = [], max(a, b)
+    for d, c in zip((lay.x, lay.y, lay.z), centre):
+        n = d.fluid_layers + 2 * d.wall_layers
+        i = np.arange(max(0, int((c - reach) / d.spacing) - 1), min(n, int((c + reach) / d.spacing) + 2))
+        grids.append((i + 0.5) * d.spacing - c)
+    sites = np.stack(np.meshgrid(*grids, indexing="ij"), -1).reshape(-1, 3)
+    along = sites @ axis
+    return sites[(along / a) ** 2 + (np.sum(sites**2, axis=1) - along**2) / b**2 < 1.0]
+
+
+def inertia_semi_axes(sites: np.ndarray) -> tuple[float, float]:
+    """Semi-axes (a, b) of the uniform spheroid with the sites' principal moments of inertia."""
+    r = sites - sites.mean(axis=0)
+    moments = np.sort(np.linalg.eigvalsh(np.eye(3) * np.sum(r**2) - r.T @ r)) / len(r)
+    b = math.sqrt(2.5 * moments[0])
+    return math.sqrt(max(5 * np.mean(moments[1:]) - b * b, 0.0)), b
+
+
+def carved_semi_axes(scene, lay: Layout) -> tuple[float, float]:
+    """Semi-axes [um] of the surface the body's lattice sites are taken inside. `lattice`: the
+    nominal ones. `calibrated`: grown so that the lattice body's semi-axes (from its inertia) plus
+    the calibrated body offset are the nominal ones, i.e. its hydrodynamic size is the scene's
+    (sph_case/walls.py), within what the lattice can resolve (the closest of a few corrections)."""
     um = units.LENGTH
     a, b, _ = (v * um for v in scene["particle.semi_axes"])
+    if scene["sph.body_treatment"] == "lattice":
+        return a, b
+    offset = walls.body_offset(h(scene), spacing(scene), scene["particle.semi_axes"][1]) * um
+    target = np.array([a - offset, b - offset])
+    axis = np.asarray(scene["particle.axis"], float) / np.linalg.norm(scene["particle.axis"])
+    centre = np.asarray(scene["particle.center"]) * um + lay.shift
+    cell = lay.x.spacing * lay.y.spacing * lay.z.spacing
+    cut, best = target.copy(), (math.inf, None)
+    for _ in range(8):
+        sites = lattice_body(lay, centre, axis, *cut)
+        if a == b:      # a sphere: the volume radius, as the calibration measured it (no principal axis)
+            reached = np.full(2, (3 * len(sites) * cell / (4 * np.pi)) ** (1 / 3))
+        else:
+            reached = np.array(inertia_semi_axes(sites))
+        miss = np.max(np.abs(reached - target))
+        if miss < best[0]:
+            best = (miss, cut.copy())
+        cut += target - reached
+    return float(best[1][0]), float(best[1][1])
+
+
+def _body_variables(scene, lay: Layout) -> dict[str, str]:
+    um = units.LENGTH
+    a, b = carved_semi_axes(scene, lay)
     axis = np.asarray(scene["particle.axis"], float)
     axis /= np.linalg.norm(axis)
     centre = np.asarray(scene["particle.center"]) * um + lay.shift
@@ -511,7 +560,8 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
         if offset is not None:              # the calibrated hydrodynamic surface (sph_case/walls.py)
             a_eff, b_eff = a_lat / um + offset, b_lat / um + offset
             record.diagnostics.update({"body_semi_axes_effective_m": [a_eff, b_eff],
-                                       "aspect_ratio_effective": a_eff / b_eff})
+                                       "aspect_ratio_effective": a_eff / b_eff,
+                                       "body_semi_axes_carved_m": [v / um for v in carved_semi_axes(scene, lay)]})
         col = parsed.table()
         image = np.column_stack([col[f"f_body[1][{k}]"] for k in (26, 27, 28)])
         box = np.array([lay.x.box, lay.y.box, lay.z.box])
@@ -756,6 +806,10 @@ class Sph(Engine, method="sph"):
         "sph.viscosity_treatment": key("str", "calibrated", "calibrated: the deck's viscosity divided by the "
                                        "measured effective/nominal ratio of Morris' term at this h/dx; none: as is",
                                        choices=("calibrated", "none")),
+        "sph.body_treatment": key("str", "lattice", "lattice: the body is the lattice sites inside the nominal "
+                                  "surface; calibrated: inside a surface grown so that the lattice body plus the "
+                                  "calibrated body offset (sph_case/body_offset.json) has the nominal size",
+                                  choices=("calibrated", "lattice")),
         "sph.body_pairs": key("str", "excluded", "interacting: the pair forces between particles of the rigid body "
                               "are computed (Morris' viscous term then vanishes on each body particle in a rigid "
                               "rotation); excluded: left out (the pressure forces cancel inside a rigid body)",
@@ -804,6 +858,10 @@ class Sph(Engine, method="sph"):
         if periodic_length(scene) < 2 * h(scene) + 2 * SKIN_M:
             errors.append(f"sph.periodic_length = {periodic_length(scene)!r}: allowed: >= 2 h + 1 um "
                           "(kernel and neighbour skin)")
+        if (scene.has_particle and v["sph.body_treatment"] == "calibrated"
+                and walls.body_offset(h(scene), dx, scene["particle.semi_axes"][1]) is None):
+            errors.append(f"sph.body_treatment = 'calibrated': h/dx = {h(scene) / dx:.3g} has no body calibration "
+                          f"({walls.BODY_TABLE.name}; `xcheck calibrate-bodies`), allowed: set sph.body_treatment=lattice")
         density = v.get("particle.density", AUTO)
         if scene.has_particle and density != AUTO and density != v["fluid.density"]:
             errors.append(f"particle.density = {density!r}: the SPH path models neutrally buoyant particles only, "

@@ -73,7 +73,8 @@ def _interpolate(quantity: str, h: float, spacing: float) -> float:
 
 def body_offset(h: float, spacing: float, size: float) -> float | None:
     """Effective minus lattice radius [m] of a lattice sphere of nominal radius `size`, interpolated
-    in a/h and dx/h among the measured points; None outside them (or with no table)."""
+    in a/h and dx/h among the measured points, held at the end values beyond the measured sizes
+    (it varies by 0.01 h over them); None outside the measured h/dx (or with no table)."""
     if not BODY_TABLE.exists():
         return None
     points = json.loads(BODY_TABLE.read_text())["points"]
@@ -82,13 +83,11 @@ def body_offset(h: float, spacing: float, size: float) -> float | None:
         rows.setdefault(p["h_over_dx"], []).append((p["radius_over_h"], p["lattice_offset_over_h"]))
     ratios = sorted(rows)
     h_over_dx = h / spacing
-    if not ratios[0] - 1e-6 <= h_over_dx <= ratios[-1] + 1e-6:
+    if not ratios[0] * (1 - 1e-3) <= h_over_dx <= ratios[-1] * (1 + 1e-3):    # spacings given to 4 digits
         return None
     per_ratio = []
     for ratio in ratios:
         sizes, offsets = zip(*sorted(rows[ratio]))
-        if not sizes[0] - 1e-9 <= size / h <= sizes[-1] + 1e-9:
-            return None
         per_ratio.append(np.interp(size / h, sizes, offsets))
     return h * float(np.interp(1 / h_over_dx, [1 / r for r in reversed(ratios)], list(reversed(per_ratio))))
 

@@ -181,13 +181,29 @@ def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
     assert abs(record.errors["period"]) < 0.25
     assert np.pi <= d["turned_rad"] < 1.1 * np.pi                    # stopped soon after half an orbit
     assert d["simulated_time_s"] < 0.6 * scene.jeffery_period
-    assert d["aspect_ratio_lattice"] == pytest.approx(2.0, rel=0.1)
+    assert d["aspect_ratio_effective"] == pytest.approx(2.0, rel=0.1)      # the calibrated body's size
+    assert d["body_semi_axes_lattice_m"][1] > scene["particle.semi_axes"][1]  # grown by the body offset
     assert not list(tmp_path.glob("*.dump"))
     rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
     assert np.all(np.diff(rows[:, 1]) <= 1e-3)                       # the axis turns one way: phi falls
     centres, rate = rotation.rate_curve(rows[:, 1], rows[:, 2])
     assert abs(np.degrees(centres[np.nanargmax(rate)]) - 90) < 20    # fastest across the flow,
     assert np.nanmax(rate) / np.nanmin(rate) > 2.5                    # slowest along it (Jeffery: 4)
+
+
+@pytest.mark.parametrize("pairs, low, high", [("interacting", 0.9, 1.05), ("excluded", 1.25, 1.7)])
+def test_sph_sphere_spins_at_half_the_shear_rate_with_its_own_pairs(tmp_path, pairs, low, high):
+    """A sphere in shear turns at shear_rate / 2 (Stokes, any size). Morris' viscous force is not
+    central: only with the body's own pairs does it vanish on each body particle in a rigid
+    rotation; without them the body spins too fast. Measured at a = 0.75 h in jeffery_l2's box:
+    0.93 and 1.38 x; at a = 1.2 h in the duct: 0.998 and 1.44 x."""
+    scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
+                 "run.end_time=2e-5", f"sph.body_pairs={pairs}")
+    record, _ = run_method(scene, "sph", tmp_path, 2)
+    assert record.status == "ok", record.message
+    rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
+    spin = np.mean(np.abs(rows[rows[:, 0] > 1e-5, 2]))        # after 4 spin-up times b^2/nu
+    assert low < spin / (scene["flow.shear_rate"] / 2) < high
 
 
 def test_stability_sweep_marks_each_run_by_its_symptom(tmp_path):

@@ -152,5 +152,5 @@ def test_body_offset_is_read_inside_the_calibrated_range_only():
     h = 2e-6
     inside = walls.body_offset(h, h / 3, 1.5e-6)
     assert inside is not None and -0.25 * h < inside < -0.1 * h
-    assert walls.body_offset(h, h / 3, 0.2e-6) is None          # a/h = 0.1: below the measured sizes
+    assert walls.body_offset(h, h / 3, 0.2e-6) == walls.body_offset(h, h / 3, 1.5e-6)   # held below 0.75 h
     assert walls.body_offset(h, h / 2, 1.5e-6) is None          # h/dx = 2: not calibrated

@@ -203,3 +203,12 @@ def test_sph_refuses_a_particle_that_is_not_neutrally_buoyant(tmp_path, capsys):
                  "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("error: particle.density = 2000.0")
+
+
+def test_calibrated_body_outside_the_body_calibration_is_refused():
+    scene = load("jeffery_l2.toml", "sph.spacing=1e-6")       # h/dx = 2: walls calibrated, bodies not
+    with pytest.raises(scenes.SceneError) as caught:
+        engine.check(scene, ["sph"])
+    [line] = caught.value.lines
+    assert line.startswith("sph.body_treatment = 'calibrated': h/dx = 2") and "sph.body_treatment=lattice" in line
+    engine.check(load("jeffery_l2.toml", "sph.spacing=1e-6", "sph.body_treatment=lattice"), ["sph"])
