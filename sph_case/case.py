@@ -453,12 +453,18 @@ def lattice_body(lay: Layout, centre: np.ndarray, axis: np.ndarray, a: float, b:
     return sites[(along / a) ** 2 + (np.sum(sites**2, axis=1) - along**2) / b**2 < 1.0]
 
 
+def spheroid_semi_axes(moments) -> tuple[float, float]:
+    """Semi-axes (a, b) of the uniform prolate spheroid with these principal moments of inertia
+    per unit mass: 2 b^2 / 5 about its axis, (a^2 + b^2) / 5 across."""
+    moments = np.sort(moments)
+    b = math.sqrt(2.5 * moments[0])
+    return math.sqrt(max(5 * np.mean(moments[1:]) - b * b, 0.0)), b
+
+
 def inertia_semi_axes(sites: np.ndarray) -> tuple[float, float]:
     """Semi-axes (a, b) of the uniform spheroid with the sites' principal moments of inertia."""
     r = sites - sites.mean(axis=0)
-    moments = np.sort(np.linalg.eigvalsh(np.eye(3) * np.sum(r**2) - r.T @ r)) / len(r)
-    b = math.sqrt(2.5 * moments[0])
-    return math.sqrt(max(5 * np.mean(moments[1:]) - b * b, 0.0)), b
+    return spheroid_semi_axes(np.linalg.eigvalsh(np.eye(3) * np.sum(r**2) - r.T @ r) / len(r))
 
 
 def carved_semi_axes(scene, lay: Layout) -> tuple[float, float]:
@@ -550,8 +556,7 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
             record.message = "end_time reached before the half orbits"
         n_body, *inertia = parsed.body
         mass = n_body * particle_mass(scene, lay)
-        b_lat = math.sqrt(2.5 * min(inertia) / mass)
-        a_lat = math.sqrt(5 * np.mean(sorted(inertia)[1:]) / mass - b_lat**2)
+        a_lat, b_lat = spheroid_semi_axes(np.array(inertia) / mass)
         record.counts["body_atoms"] = int(n_body)
         record.counts["fluid_atoms"] -= int(n_body)          # the body was carved out of the fluid lattice
         record.diagnostics.update({"aspect_ratio_lattice": a_lat / b_lat,
