@@ -21,7 +21,8 @@ the sphere with the lattice body's volume; delta = h f(h/dx, a/h) came out -0.17
 every size and at h/dx = 3 and 4 (the walls' offset is 0.20-0.21 h), so the hydrodynamic surface
 lies that far inside the particles' own. A spheroid's effective semi-axes are its lattice
 semi-axes (from its inertia) plus the delta of a sphere of its minor semi-axis. Stated next to
-the nominal geometry in the records; the body that is built is not changed by it.
+the nominal geometry in the records; with `sph.body_treatment = "calibrated"` the body is built
+inside a surface grown until that effective size is the nominal one (sph_case/case.py).
 """
 from __future__ import annotations
 
