@@ -172,8 +172,9 @@ class Couette(Scene, kind="couette"):
                 f"Status: <b>{summary['status']}</b>.</p><table>{''.join(rows)}</table>"
                 f"<h2>Runs</h2><table>{''.join(runs)}</table>"
                 f"<h2>Body geometry</h2><table>{''.join(geometry)}</table>"
-                "<p>The SPH body is the lattice sites inside the nominal surface; its effective surface lies "
-                "the calibrated offset inside the lattice body's (sph_case/body_offset.json, `xcheck "
+                "<p>The SPH body is the lattice sites inside the nominal surface (sph.body_treatment = lattice) "
+                "or inside one grown until its effective size is nominal (calibrated); its effective surface "
+                "lies the calibrated offset inside the lattice body's (sph_case/body_offset.json, `xcheck "
                 "calibrate-bodies`). Jeffery periods are unbounded ones, for the shape only.</p>"
                 '<p><img src="rotation.png" alt="rotation rate against orientation"></p>'
                 "<p>Each method's own folder holds its rotation.csv and rotation.png; machine-readable: "
