@@ -23,7 +23,7 @@ class Couette(Scene, kind="couette"):
     observable = "rotation"
     walls = ("z",)
     # measured: at 10 a jeffery_l3 run drifted past 10% density spread within half an orbit; a
-    # turning body needs its own pairs (Morris' viscous term) and its calibrated size (README)
+    # turning body needs its own pairs (Morris' viscous term) and its calibrated size (docs/couette.md)
     defaults = {"sph.sound_speed_factor": 20.0, "sph.body_pairs": "interacting", "sph.body_treatment": "calibrated"}
     keys = {
         "flow.shear_rate": key("float", None, "couette: shear rate 2U/H [1/s]", (lambda v: v > 0, "> 0")),

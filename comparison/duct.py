@@ -87,6 +87,18 @@ class Duct(Scene, kind="duct"):
     def derived(self) -> dict:
         return {**super().derived(), "u_mean": self.u_mean}
 
+    def flow_at(self, centres) -> tuple[np.ndarray, np.ndarray]:
+        """The undisturbed velocity (N,) and its gradient (N, 2) [du/dy, du/dz] at points (N, 3)
+        measured from the channel corner (central differences over 1e-3 of the short side)."""
+        w, hgt = self["channel.width"], self["channel.height"]
+        c = np.atleast_2d(np.asarray(centres, float))
+        y, z, d = c[:, 1] - w / 2, c[:, 2] - hgt / 2, 1e-3 * min(w, hgt)
+
+        def u(dy=0.0, dz=0.0):
+            return analytic.duct_velocity(y + dy, z + dz, w, hgt, self.body_force, self.nu)
+
+        return u(), np.column_stack([(u(dy=d) - u(dy=-d)) / (2 * d), (u(dz=d) - u(dz=-d)) / (2 * d)])
+
     def tolerance(self, method: str) -> float:
         return self.get(f"compare.{method}_tolerance", self["compare.foam_tolerance"])
 

@@ -24,12 +24,12 @@ import numpy as np
 
 from comparison import report
 from comparison.duct import Duct
-from core import analytic, record as records
+from core import record as records
 from core.scene import key, particle_extents, positive
 
 HOOD_AR2 = Path(__file__).parent / "references" / "hood2015_ar2.csv"
 VORTICITY_AXIS = {"z": [0.0, 1.0, 0.0], "y": [0.0, 0.0, 1.0]}      # at the line's points, by symmetry
-# measured (README, "Lift"): past about five decay times the SPH fluid's density spread near the
+# measured (docs/lift.md): past about five decay times the SPH fluid's density spread near the
 # body passes 3% and its lift drifts down, so a longer average buys bias, not precision
 AVERAGING_DECAYS = 5
 CENTRE = 1e-3                       # crossings closer to the centre than this are the centre's
@@ -158,14 +158,9 @@ class Lift(Duct, kind="lift"):
     def undisturbed(self, centre) -> tuple[float, np.ndarray]:
         """The undisturbed velocity at a centre (with Faxen's a^2/6 Laplacian, exact for a sphere in
         Stokes flow) and half its vorticity: the first guess of the free particle's motion."""
-        w, hgt, g, nu = self["channel.width"], self["channel.height"], self.body_force, self.nu
-        y, z, d = centre[1] - w / 2, centre[2] - hgt / 2, 1e-3 * self.short_side
-
-        def u(dy=0.0, dz=0.0):
-            return float(analytic.duct_velocity(y + dy, z + dz, w, hgt, g, nu))
-
-        velocity = u() - self.radius**2 / 6 * g / nu           # nabla^2 u = -g / nu
-        spin = 0.5 * np.array([0.0, (u(dz=d) - u(dz=-d)) / (2 * d), -(u(dy=d) - u(dy=-d)) / (2 * d)])
+        u, (du_dy, du_dz) = (v[0] for v in self.flow_at([centre]))
+        velocity = float(u) - self.radius**2 / 6 * self.body_force / self.nu           # nabla^2 u = -g / nu
+        spin = 0.5 * np.array([0.0, du_dz, -du_dy])
         return velocity, spin
 
     def cases(self) -> list[tuple[str, dict]]:

@@ -8,12 +8,15 @@ scene before anything starts, and runs it, returning the record and the raw obse
               and "samples": "particles" (with "kernel" and "spacing" [m]) or "cells"
   "rotation": a time series {"t", "phi", "rate"[, "settle"]} of a free body, or a table
               {"phi", "rate"} of torque-free rates at fixed orientations.
+  "trajectory": a free body's time series {"t", "centre" (N, 3; x unwrapped), "velocity",
+              "axis" (unit major axis), "omega" (angular velocity), ...} in SI.
   "force":    the mean force [N] on a body held at the scene's one position, free along x and
               in rotation: {"force": (3,), "force_error": uncertainty of its line component,
               "uncertainty": what that is (a standard error, a mesh change)}.
 A scenario that asks for "force" gives its line (`line_axis`), the free spin axis (`spin_axis`),
 `lift_scale`, `radius`, `undisturbed(centre)` (the first guess of the free motion) and its stop
-settings (lift.*).
+settings (lift.*). One that asks for "trajectory" gives `focused(t, centre)` (its stop),
+`focus_window`, `sample_interval`, `checkpoint_interval`, `undisturbed(centre)` and `refuse_closer_than`.
 A scenario that asks for "field" gives `steady_tolerance` (the stop condition); one that asks
 for "rotation" gives `half_orbits` and `jeffery_period`; every scene gives its walls, wall
 speed, body force, velocity, time scales and end time (core.scene.Scene).
@@ -53,9 +56,19 @@ class Engine:
         """Raise an InputError (one line per problem) for what only this engine can judge."""
 
     def run(self, scene, run_dir: Path, np_ranks: int = 1,
-            say: Callable[[str], None] = print) -> tuple[RunRecord, Any]:
-        """Run the scene's observable; (record, raw observable or None if the run did not finish)."""
+            say: Callable[[str], None] = print, resume: bool = False) -> tuple[RunRecord, Any]:
+        """Run the scene's observable; (record, raw observable or None if the run did not finish).
+        `resume` (only where `resumes` said so): continue from the checkpoint in run_dir."""
         raise NotImplementedError
+
+    def plan(self, scene) -> dict[str, Any] | None:
+        """What a run of the scene would cost, before it starts (`xcheck run --plan`): sizes, steps,
+        an estimate of core-hours; None where the engine cannot say."""
+        return None
+
+    def resumes(self, scene, run_dir: Path) -> bool:
+        """Whether an unfinished run of this scene in run_dir can continue from a checkpoint."""
+        return False
 
     def bench_levels(self, scene) -> list[tuple[str, dict[str, Any], float]]:
         """(label, scene overrides, resolution length [m]) of each refinement level, coarse first."""

@@ -32,7 +32,7 @@ class SceneError(InputError):
 
 @dataclass(frozen=True)
 class Key:
-    kind: str                  # float, int, str, bool, vector, strings
+    kind: str                  # float, int, str, bool, vector, vectors, strings
     default: Any               # None = required, AUTO = derived from other keys, OPTIONAL = may be absent
     doc: str
     check: Callable[[Any], bool] | None = None
@@ -46,7 +46,10 @@ class Key:
 
 AUTO = "auto"
 OPTIONAL = "optional"
-OUTPUTS = ("velocity_vtk", "sph_particles", "foam_vtk")
+OUTPUTS = ("velocity_vtk", "sph_particles", "foam_vtk", "trajectory_vtk", "sph_body")
+MAX_SPEED = 150.0           # m/s: Mach 0.1 in water; a faster "liquid" flow is a unit slip
+WATER = {"fluid.viscosity": 1e-3, "fluid.density": 1000.0}
+FLOW_KEYS = ("flow.body_force", "flow.shear_rate", "flow.reynolds")
 
 positive = (lambda v: v > 0, "> 0")
 fraction = (lambda v: 0 < v <= 1, "in (0, 1]")
@@ -131,6 +134,11 @@ def _coerce(name: str, spec: Key, value: Any) -> tuple[Any, str | None]:
                                                   for v in value):
             return None, bad + "expected a list of numbers"
         value = [float(v) for v in value]
+    elif spec.kind == "vectors":
+        if not isinstance(value, list) or not all(isinstance(row, list) and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in row) for row in value):
+            return None, bad + "expected a list of lists of numbers"
+        value = [[float(v) for v in row] for row in value]
     elif spec.kind == "strings":
         if not isinstance(value, list) or any(v not in spec.options for v in value):
             return None, bad + f"expected a list drawn from {', '.join(spec.options)}"
@@ -253,9 +261,25 @@ class Scene:
             gap, where = min(gaps), "particle.center"
         return gap, where
 
+    def speed_rule(self) -> list[str]:
+        """A flow faster than any incompressible liquid flow, blamed on the key that caused it: a fluid
+        property more than 10x from water's (the one furthest off), else the key that drives the flow."""
+        speed = self.u_max
+        if speed <= MAX_SPEED:
+            return []
+        off = {k: abs(math.log10(self[k] / water)) for k, water in WATER.items() if k in self.given}
+        blame = max(off, key=off.get) if off and max(off.values()) > 1 else \
+            next((k for k in FLOW_KEYS if k in self.given), "fluid.viscosity")
+        return [f"{blame} = {self.values[blame]!r}: gives a largest flow velocity of {speed:.3g} m/s, allowed: "
+                f"<= {MAX_SPEED:g} m/s (Mach 0.1 in water; faster is no incompressible liquid flow: check the units)"]
+
     def rules(self) -> list[str]:
-        """Cross-key rules of every scene (a particle that is complete, prolate and fits)."""
+        """Cross-key rules of every scene (a plausible flow speed; a particle that is complete, prolate
+        and fits)."""
         v = self.values
+        speed = self.speed_rule()
+        if speed:
+            return speed
         if any(k.startswith("particle.") for k in self.given) and not {"particle.semi_axes", "particle.center"} <= set(v):
             return ["particle: a particle needs both particle.semi_axes and particle.center"]
         if self.has_particle:
@@ -349,7 +373,7 @@ def load(path: str | Path, overrides: list[str] = ()) -> Scene:
 
 
 def schema_table() -> str:
-    """Markdown table of every scene key (for the README), then each kind's changed defaults."""
+    """Markdown table of every scene key (for docs/scenes.md), then each kind's changed defaults."""
     rows = ["| key | default | allowed | meaning |", "|---|---|---|---|"]
     for dotted, spec in SCHEMA.items():
         if isinstance(spec.default, bool):

@@ -13,7 +13,7 @@ cross-stream force left. Each solve restarts from the last one's field.
 The mesh's uncertainty is the change of the lift between two resolutions, the scene's and one with
 COARSE x its background cells at the same surface level (a uniform refinement ratio of 4/3; the
 coarse mesh also supplies the fine one's first Jacobian). The background, not the surface level,
-dominates that change (measured: README, "Lift").
+dominates that change (measured: docs/lift.md).
 """
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ A neutrally buoyant body at low Re is the hard case for the explicit fluid-body 
 spin relaxes to the flow within tau ~ (rho_p / rho) Re_p / (15 shear rate), and both that
 viscous torque and the added-mass torque answer at once to the body's acceleration. xcheck
 therefore runs the overset body at `overset.density_ratio` (stated in the record, with its
-measured effect in the README) and relaxes the acceleration from step to step (v1912's
+measured effect in docs/couette.md) and relaxes the acceleration from step to step (v1912's
 overPimpleDyMFoam moves the body once per time step: the coupling is explicit). The scene's
 particle.density is the physical quantity; `overset.min_density_ratio` is this solver's floor
 under it (a numerical stand-in, stated in every record).

@@ -11,12 +11,12 @@ import pytest
 from comparison import bench, rotation
 from core import analytic
 from foam_cases import case as foam
-from sph_case import case as sph
+from sph_case import bodies, case as sph, deck, field
 from sph_case import walls
 from xcheck import studies
 from xcheck.cli import main
 from xcheck.studies import run_method
-from tests.conftest import DUCT, load
+from tests.conftest import DUCT, SCENES, load
 
 pytestmark = pytest.mark.engine
 FAST_SPH = ["flow.reynolds=5"]          # the demo duct at a lower Re: same grid, a third of the steps
@@ -83,10 +83,10 @@ def test_stock_walls_act_wider_than_the_duct(duct, tmp_path):
 def test_wall_calibration_reproduces_the_stored_table(tmp_path):
     """One calibration point rerun: the stored offset still describes this LAMMPS build."""
     scene = studies.calibration_scene(studies.CALIBRATION_H, 3.0)
-    record, samples = sph.run_field(scene, tmp_path, plates=True, say=lambda _: None)
+    record, samples = field.run(scene, tmp_path, plates=True, say=lambda _: None)
     fit = studies.fit_offset(scene, samples)
-    h = sph.h(scene)
-    assert fit["offset_m"] == pytest.approx(walls.offset(h, sph.spacing(scene)), abs=0.01 * h)
+    h = deck.h(scene)
+    assert fit["offset_m"] == pytest.approx(walls.offset(h, deck.spacing(scene)), abs=0.01 * h)
     assert 0.15 < fit["offset_over_h"] < 0.3          # ~0.2 h, as seen in the probes
 
 
@@ -95,7 +95,7 @@ def test_body_calibration_reproduces_the_stored_table(tmp_path):
     effective radius lies inside the lattice body as the table says, and the table still holds."""
     h = studies.BODY_CALIBRATION_H
     radius = studies.BODY_SIZES[0] * h
-    record, result = sph.run_sphere_drag(tmp_path, h, h / 3, radius, say=lambda _: None)
+    record, result = bodies.run_sphere_drag(tmp_path, h, h / 3, radius, say=lambda _: None)
     assert record.status == "ok", record.message
     assert result["drag_balance"] == pytest.approx(1.0, abs=5e-3)
     offset = result["effective_radius_m"] - result["lattice_radius_m"]
@@ -177,7 +177,7 @@ def test_sph_spheroid_turns_half_a_jeffery_orbit_and_stops(tmp_path):
     d = record.diagnostics
     assert record.status == "ok" and d["lost_atoms"] == 0
     # a small periodic box (images 6 um apart, 2a/H = 0.375) and a coarse body: within 25% of Jeffery
-    # (the shipped, larger scenes measure -14% to +7%, README); a body of the wrong size or axis is not
+    # (the shipped, larger scenes measure -14% to +7%, docs/couette.md); a body of the wrong size or axis is not
     assert abs(record.errors["period"]) < 0.25
     assert np.pi <= d["turned_rad"] < 1.1 * np.pi                    # stopped soon after half an orbit
     assert d["simulated_time_s"] < 0.6 * scene.jeffery_period
@@ -301,3 +301,61 @@ def test_sph_lift_on_a_sphere_vanishes_on_the_centre_and_points_outward_between(
     assert abs(d["zero_torque_residual"]) < 0.1           # free rotation: no mean torque (x lift scale x a)
     assert not d["standard_error_reached"]          # 0.02 is out of reach in 40 us: it says so
     assert "end_time reached before lift.standard_error" in summary(tmp_path / scene.cases()[1][0])["record"]["message"]
+
+
+# --- a free sphere released in the duct ---------------------------------------------------------
+# the sphere of scenes/lift_sphere.toml at 0.15 of the half-side, released at rest, for one decay time
+MIGRATION_SHORT = ["migration.release=rest", "migration.stop=end_time", "run.end_time=1.2e-5",
+                   "migration.focus_window=4e-6", "migration.sample_interval=2e-7", "migration.checkpoint_interval=4e-6"]
+
+
+@pytest.fixture(scope="module")
+def released_at_rest(tmp_path_factory):
+    out = tmp_path_factory.mktemp("released")
+    scene = load("migration_sphere.toml", *MIGRATION_SHORT)
+    record, result = run_method(scene, "sph", out, 2)
+    return scene, record, result, out
+
+
+def test_sph_free_sphere_released_at_rest_takes_up_the_flow_and_half_its_vorticity(released_at_rest):
+    """Its velocity relaxes in ~ 2 a^2 / (9 nu) = 0.7 us and its spin faster: after a decay time it
+    moves with the undisturbed flow (less Faxen's a^2/6 term, 2%) and spins at half its vorticity."""
+    scene, record, result, out = released_at_rest
+    assert record.status == "ok", record.message
+    rows = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    t, vx, u = rows[:, 0], rows[:, 4], rows[:, 13]
+    assert abs(vx[0]) < 1e-3 * u[0]                                  # released at rest
+    late = t > 6e-6
+    assert 0.9 < np.mean(vx[late] / u[late]) < 1.02
+    assert 0.85 < result["spin_over_half_vorticity_final"] < 1.15
+    assert abs(rows[-1, 2] - rows[0, 2]) < 0.05e-6 and abs(rows[-1, 3] - rows[0, 3]) < 0.1e-6   # barely migrates yet
+    assert result["final_mode"] == "sphere" and record.diagnostics["density_spread"] < 0.05
+    assert (out / "trajectory.vtp").exists() and (out / "migration.png").exists()
+    assert len(record.diagnostics["checkpoints"]) <= 2                # older checkpoints pruned
+
+
+def test_sph_migration_killed_part_way_resumes_from_its_checkpoint_to_the_same_result(released_at_rest, tmp_path):
+    """SIGTERM (a batch system's wall-time limit) after the first checkpoint: the run is marked
+    interrupted with its logs; `run --resume` continues from the checkpoint, not from the start, and
+    ends where the uninterrupted run ended."""
+    scene, _, _, whole = released_at_rest
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "xcheck.cli", "run", str(SCENES / "migration_sphere.toml"), "--method", "sph",
+               "--np", "2", "--out", str(out), *(f"--set={s}" for s in MIGRATION_SHORT)]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(out.glob("checkpoint.*.restart")):
+        time.sleep(0.5)
+    time.sleep(2)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 130
+    assert summary(out)["status"] == "interrupted" and (out / "log.lammps").exists()
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "sph", "--np", "2", "--out", str(out),
+                 "--resume", *(f"--set={s}" for s in MIGRATION_SHORT)]) == 0
+    d = summary(out)["record"]["diagnostics"]
+    assert d["resumed_from_step"] > 0 and d["parts"] == 2 and (out / "log.part1.lammps").exists()
+    resumed = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    reference = np.loadtxt(whole / "trajectory.csv", delimiter=",", skiprows=1)
+    assert resumed.shape == reference.shape and np.all(np.diff(resumed[:, 0]) > 0)
+    np.testing.assert_allclose(resumed[-1, 1:4], reference[-1, 1:4], atol=0.01e-6)      # centre within 10 nm
+    np.testing.assert_allclose(resumed[-1, 4], reference[-1, 4], rtol=0.01)            # velocity within 1%

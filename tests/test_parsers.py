@@ -9,7 +9,7 @@ import pytest
 from core import process
 from core.record import Failed, RunRecord, Unstable, outcome
 from foam_cases import openfoam, overset
-from sph_case import case as sph
+from sph_case import lammps as sph
 from tests.conftest import LOGS
 
 

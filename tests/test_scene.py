@@ -61,7 +61,7 @@ def test_engine_limits_are_checked_before_the_engine_starts(override, allowed):
 
 
 def test_time_step_above_the_stability_limit():
-    from sph_case import case as sph
+    from sph_case import deck as sph
 
     limit = sph.dt_limit(xcheck.load(DUCT))
     [line] = errors_of(f"sph.dt={limit * 1.01}", methods=["sph"])
@@ -162,9 +162,9 @@ def test_cli_spacing_outside_wall_calibration(capsys, tmp_path):
     assert "calibrated range" in err[0]
 
 
-def test_readme_schema_table_is_the_schema():
-    """The README's key table is what `xcheck schema` prints (regenerate it when a key changes)."""
-    readme = (ROOT / "README.md").read_text()
+def test_docs_schema_table_is_the_schema():
+    """docs/scenes.md's key table is what `xcheck schema` prints (regenerate it when a key changes)."""
+    readme = (ROOT / "docs" / "scenes.md").read_text()
     table = re.search(r"^\| key \| default .*?(?=\n\n)", readme, re.S | re.M)
     assert table and table[0].strip() == scenes.schema_table()
 

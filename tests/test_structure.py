@@ -162,7 +162,7 @@ def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_pat
     assert stub.runs == [3.0, 2.0, 5.0]                       # t3 was read back, not rerun
     values = json.loads((out / "summary.json").read_text())["values"]["counter"]
     assert [v["value"] for v in values] == pytest.approx([2 + 2 / 64, 3 + 3 / 64, 5 + 5 / 64])
-    assert "t3 (2/3) already finished" in capsys.readouterr().err
+    assert "t3 already finished, read back" in capsys.readouterr().err
     # a case killed before its summary is moved aside (logs kept) and rerun; other settings are refused
     (out / "counter/t5/summary.json").unlink()
     assert main(["compare", str(scene_file), "--out", str(out), "--resume"]) == 0

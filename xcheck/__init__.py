@@ -10,6 +10,7 @@ The public face. Importing it registers every scenario kind and engine; `load` r
 from comparison import duct  # noqa: F401, I001  (scenario kinds register themselves, in this order)
 from comparison import couette  # noqa: F401
 from comparison import lift  # noqa: F401
+from comparison import migration  # noqa: F401
 from core import engine as _engine
 from core import scene as _scene
 from foam_cases import case as _foam, overset as _overset  # noqa: F401  (engines register themselves)

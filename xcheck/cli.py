@@ -1,6 +1,6 @@
 """`xcheck` command line: parse, ask the scenario and the engines (xcheck.studies), write.
 
-    xcheck run SCENE.toml --method METHOD [--set KEY=VALUE]... [--np N] [--out DIR] [--case K]
+    xcheck run SCENE.toml --method METHOD [--set KEY=VALUE]... [--np N] [--out DIR] [--case K] [--resume]
     xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR] [--resume]
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
@@ -12,7 +12,8 @@
 Every command validates the scene and checks every run's engine before any engine starts,
 and writes DIR/summary.json. A duct scene gives velocity fields against the duct series; a
 Couette scene (flow.kind = "couette") gives a spheroid's rotation against Jeffery's orbit; a
-lift scene (flow.kind = "lift") a held particle's lift along a line of positions.
+lift scene (flow.kind = "lift") a held particle's lift along a line of positions; a migration
+scene (flow.kind = "migration") a free particle's trajectory, rotation and focusing.
 Exit status: 0 ok, 1 a run failed or was unstable, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
@@ -34,6 +35,7 @@ EXIT = records.EXIT_CODES
 def cmd_run(args) -> int:
     scene = xcheck.load(args.scene, args.set)
     studies.check_all([(scene, [args.method])])
+    label = None
     if args.case is not None:           # one case of a multi-case scene, where `compare --resume` finds it
         cases = scene.cases()
         if not 0 <= args.case < len(cases):
@@ -41,11 +43,21 @@ def cmd_run(args) -> int:
                                     if cases else f"--case {args.case}: the scene is a single run, allowed: no --case")
         label, overrides = cases[args.case]
         scene = scene.with_values(overrides)
-        run_dir = records.new_run_dir(Path(args.out or RESULTS / f"{scene.name}-compare") / args.method / label,
-                                      RESULTS, "")
+        studies.check_all([(scene, [args.method])])
+    if args.plan:
+        plan = xcheck.ENGINES[args.method].plan(scene) or {}
+        cost = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in plan.items())
+        studies.say(f"{scene.name}{f' case {args.case} ({label})' if label else ''}: valid; "
+                    f"{cost or 'no cost estimate from ' + args.method}")
+        return 0
+    if args.resume and not (args.out or label):
+        raise scenes.InputError("--resume: needs --out, the folder of the run to continue")
+    if label is not None:
+        folder = Path(args.out or RESULTS / f"{scene.name}-compare") / args.method / label
+        run_dir = folder if args.resume else records.new_run_dir(folder, RESULTS, "")
     else:
-        run_dir = records.new_run_dir(args.out, RESULTS, f"{scene.name}-{args.method}")
-    record, _ = studies.run_method(scene, args.method, run_dir, args.np)
+        run_dir = Path(args.out) if args.resume else records.new_run_dir(args.out, RESULTS, f"{scene.name}-{args.method}")
+    record, _ = studies.run_method(scene, args.method, run_dir, args.np, resume=args.resume)
     studies.say(f"summary: {run_dir / 'summary.json'}")
     return EXIT[record.status]
 
@@ -122,6 +134,10 @@ def parser() -> argparse.ArgumentParser:
     methods = ", ".join(f"{m} ({'; '.join(sorted(set(e.labels.values())))})" for m, e in xcheck.ENGINES.items())
     run = scene_command("run", cmd_run, "run one method")
     run.add_argument("--method", choices=tuple(xcheck.ENGINES), required=True, help=f"the engine: {methods}")
+    run.add_argument("--plan", action="store_true", help="validate the scene (or --case K) and print what the run "
+                     "would cost (atoms, steps, core-hours), without running it")
+    run.add_argument("--resume", action="store_true", help="with --out: continue the unfinished run found there "
+                     "from its checkpoint (a migration run), or read back a finished one")
     run.add_argument("--case", type=int, help="only case K (0-based) of a scene made of cases (a lift line's "
                      "positions), into OUT/METHOD/<case> where `compare --resume --out OUT` reads it")
     scene_command("compare", cmd_compare, "run the scene's compare.methods and write the comparison report").add_argument(

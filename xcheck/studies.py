@@ -36,11 +36,19 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1, resume: boo
     not rerun (a line spread over cluster jobs, then reported by one command).
     """
     run_dir = Path(run_dir).resolve()           # engines run their commands inside their folders
+    eng = ENGINES[method]
+    if resume and not scene.cases():
+        done = finished(run_dir, scene, eng)
+        if done:
+            say(f"{method}: {run_dir.name} already finished, read back from {run_dir}")
+            return done
     run_dir.mkdir(parents=True, exist_ok=True)
     if scene.cases():
         return _run_cases(scene, method, run_dir, np_ranks, resume)
-    eng = ENGINES[method]
-    record, raw = eng.run(scene, run_dir, np_ranks, say=say)
+    if resume and eng.resumes(scene, run_dir):
+        record, raw = eng.run(scene, run_dir, np_ranks, say=say, resume=True)
+    else:
+        record, raw = eng.run(scene, run_dir, np_ranks, say=say)
     result = None
     if raw is not None:
         result, line = scene.judge(record, raw, run_dir, eng.label(scene))
@@ -58,22 +66,28 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1, resume: boo
 STUDY_SECTIONS = ("compare", "bench", "stability")     # settings of studies, not of one run
 
 
-def finished(run_dir: Path, scene):
+def finished(run_dir: Path, scene, eng):
     """(record, result) of a finished run of this scene in run_dir, or None where there is none.
     A folder run with other settings is refused (resume never mixes scenes); one whose run did
-    not finish is moved aside, logs kept, for the rerun."""
+    not finish is left to continue where its engine resumes from a checkpoint, else moved
+    aside, logs kept, for the rerun."""
     path = Path(run_dir) / "summary.json"
     if not Path(run_dir).exists():
         return None
     summary = json.loads(path.read_text()) if path.exists() else {}
-    if summary.get("status") == "ok" and "result" in summary:
+    done = summary.get("status") == "ok" and "result" in summary
+    if (done or eng.resumes(scene, run_dir)) and "scene" in summary:
         stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
         changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
                          and k.split(".")[0] not in STUDY_SECTIONS)
         if changed:
             raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
+    if done:
         return records.RunRecord(**summary["record"]), summary["result"]
+    if eng.resumes(scene, run_dir):
+        say(f"resume: {run_dir} did not finish ({summary.get('status', 'no summary')}); continuing from its checkpoint")
+        return None
     aside = Path(f"{run_dir}.unfinished-{time.strftime('%Y%m%d-%H%M%S')}")
     Path(run_dir).rename(aside)
     say(f"resume: {run_dir} did not finish ({summary.get('status', 'no summary')}); moved to {aside}, rerunning")
@@ -84,12 +98,8 @@ def _run_cases(scene, method: str, run_dir: Path, np_ranks: int, resume: bool):
     runs = []
     for k, (label, overrides) in enumerate(scene.cases()):
         folder, case = run_dir / label, scene.with_values(overrides)
-        done = finished(folder, case) if resume else None
-        if done:
-            say(f"{method}: case {label} ({k + 1}/{len(scene.cases())}) already finished, read from {folder}")
-        else:
-            say(f"{method}: case {label} ({k + 1}/{len(scene.cases())})")
-        runs.append(done or run_method(case, method, folder, np_ranks))
+        say(f"{method}: case {label} ({k + 1}/{len(scene.cases())})")
+        runs.append(run_method(case, method, folder, np_ranks, resume))
         if runs[-1][0].status == "interrupted":
             break
     rec = records.RunRecord(method=method, ranks=np_ranks, status=records.worst([r.status for r, _ in runs]),
@@ -225,7 +235,7 @@ def fit_offset(scene, samples) -> dict:
 
 def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
     """Run the plate calibration at every ratio (and the h-scaling check); store the table."""
-    from sph_case import case as sph, walls
+    from sph_case import field, walls
 
     start = time.perf_counter()
     points = []
@@ -233,7 +243,7 @@ def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
         scene = calibration_scene(h, ratio)
         folder = run_dir / scene.name
         folder.mkdir(parents=True)
-        record, samples = sph.run_field(scene, folder, np_ranks, say=say, plates=True)
+        record, samples = field.run(scene, folder, np_ranks, say=say, plates=True)
         if record.status != "ok":
             raise walls.CalibrationError(f"calibration run {scene.name} {record.status}: {record.message}")
         fit = fit_offset(scene, samples)
@@ -262,7 +272,7 @@ BODY_SIZES = (0.75, 1.0, 1.5, 2.0)    # radius / h (a 0.5 h sphere of 8 particle
 
 def calibrate_bodies(run_dir: Path, np_ranks: int = 1) -> dict:
     """Effective radius of lattice spheres at every h/dx and radius/h; store the table."""
-    from sph_case import case as sph, walls
+    from sph_case import bodies, walls
 
     start = time.perf_counter()
     points = []
@@ -271,7 +281,7 @@ def calibrate_bodies(run_dir: Path, np_ranks: int = 1) -> dict:
             h, radius = BODY_CALIBRATION_H, size * BODY_CALIBRATION_H
             folder = run_dir / f"sphere-r{ratio:g}-a{size:g}h"
             folder.mkdir(parents=True)
-            record, result = sph.run_sphere_drag(folder, h, h / ratio, radius, np_ranks, say=lambda s: None)
+            record, result = bodies.run_sphere_drag(folder, h, h / ratio, radius, np_ranks, say=lambda s: None)
             records.write_summary(folder, {"command": "calibrate-bodies", "status": record.status,
                                            "record": record.to_dict(), "result": result})
             if record.status != "ok":

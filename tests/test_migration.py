@@ -1,0 +1,191 @@
+"""The migration scenario without engines: Jeffery orbits of known orbit constant, focusing on
+synthetic approaches, the recorded Couette histories of both free methods, refusals, the campaign."""
+import re
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from comparison import trajectory
+from core import orientation
+from core.scene import SceneError
+from sph_case import lammps, migration as sph_migration
+from tests.conftest import LOGS, SCENES, load
+from xcheck.cli import main
+
+SHEAR = 1000.0
+
+
+def jeffery_orbit(aspect_ratio, p0, gradient_direction=(0.0, 1.0), periods=2.0, samples=4000):
+    """Jeffery's equation in the duct-like simple shear u = SHEAR (g . r) e_x, g in the y-z plane."""
+    g = np.array([0.0, *gradient_direction])
+    g /= np.linalg.norm(g)
+    grad = SHEAR * np.outer([1.0, 0, 0], g)                 # du_i/dx_j
+    strain, spin = 0.5 * (grad + grad.T), 0.5 * (grad - grad.T)
+    b = (aspect_ratio**2 - 1) / (aspect_ratio**2 + 1)
+
+    def rhs(_, p):
+        ep = strain @ p
+        return spin @ p + b * (ep - (p @ ep) * p)
+
+    period = 2 * np.pi / SHEAR * (aspect_ratio + 1 / aspect_ratio)
+    t = np.linspace(0, periods * period, samples)
+    p0 = np.asarray(p0, float) / np.linalg.norm(p0)
+    axis = solve_ivp(rhs, (0, t[-1]), p0, t_eval=t, rtol=1e-10, atol=1e-12).y.T
+    # the body's angular velocity: half the vorticity plus the strain's turning of the axis, B p x (E p)
+    vorticity = np.array([0.0, grad[0, 2], -grad[0, 1]])
+    omega = 0.5 * vorticity + b * np.cross(axis, axis @ strain.T)
+    gradient = np.tile(SHEAR * g[1:], (len(t), 1))
+    return t, axis, omega, gradient, period
+
+
+def orbit_constant_of(aspect_ratio, p0, gradient_direction=(0.0, 1.0)):
+    """C from its definition (theta from the vorticity axis, phi from the flow direction)."""
+    g = np.array([0.0, *gradient_direction]) / np.linalg.norm(gradient_direction)
+    e3 = np.cross([1.0, 0, 0], g)
+    p = np.asarray(p0, float) / np.linalg.norm(p0)
+    theta, phi = np.arccos(abs(p @ e3)), np.arctan2(p @ g, p[0])
+    return np.tan(theta) * np.sqrt(aspect_ratio**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / aspect_ratio
+
+
+@pytest.mark.parametrize("direction", [(0.0, 1.0), (1.0, 0.0), (0.6, -0.8)])
+@pytest.mark.parametrize("aspect_ratio", [2.0, 3.0])
+def test_the_orbit_parameter_is_constant_along_jeffery_orbits_and_labels_them(aspect_ratio, direction):
+    g = np.array([0.0, *direction]) / np.linalg.norm(direction)
+    e3 = np.cross([1.0, 0, 0], g)
+    cases = {"tumbling": [1.0, 0.0, 0.0] + 0.0 * e3, "logrolling": e3 + 0.01 * g,
+             "kayaking": (np.array([1.0, 0, 0]) + 1.2 * e3).tolist()}
+    for expected, p0 in cases.items():
+        t, axis, _, gradient, _ = jeffery_orbit(aspect_ratio, p0, direction)
+        frames, _ = trajectory.shear_frames(gradient)
+        e = trajectory.orbit_parameter(axis, frames, aspect_ratio)
+        c = orbit_constant_of(aspect_ratio, p0, direction)
+        assert np.ptp(e) < 1e-6
+        assert e[0] == pytest.approx(c / (1 + c), abs=1e-9)
+        assert trajectory.mode_of(e) == expected
+
+
+def test_kayaking_orbits_at_several_constants_map_monotonically_and_between_the_thresholds():
+    values = []
+    for tilt in (0.5, 0.8, 1.2, 2.0):                      # the axis starts at e1 + tilt x e3
+        t, axis, _, gradient, _ = jeffery_orbit(3.0, [1.0, tilt, 0.0])     # gradient z, vorticity -y
+        frames, _ = trajectory.shear_frames(gradient)
+        e = trajectory.orbit_parameter(axis, frames, 3.0)
+        values.append(np.median(e))
+        assert trajectory.mode_of(e) == "kayaking"
+    assert np.all(np.diff(values) < 0)                      # more tilt towards the vorticity axis, smaller e
+    # a drifting orbit (e falls from tumbling to logrolling over the window) is transitional
+    assert trajectory.mode_of(np.linspace(0.95, 0.05, 200)) == "transitional"
+
+
+def test_half_orbits_give_jefferys_period_and_angular_speed_extremes():
+    lam = 3.0
+    t, axis, omega, gradient, period = jeffery_orbit(lam, [1.0, 0.0, 0.0], periods=3.2, samples=20000)
+    found = trajectory.analyse({"t": t, "centre": np.zeros((len(t), 3)), "axis": axis, "omega": omega},
+                               gradient, lam, window=period, band=0.05, half_sides=(1.0, 1.0))
+    assert len(found["half_orbits"]) == 6
+    assert found["final_mode"] == "tumbling"
+    ratio = found["final_orbit"]["ratio"]
+    assert ratio["period_s"] == pytest.approx(1, abs=2e-3)
+    assert ratio["omega_min"] == pytest.approx(1, abs=1e-2) and ratio["omega_max"] == pytest.approx(1, abs=1e-2)
+
+
+def test_focusing_of_a_synthetic_approach_with_a_wobble():
+    """y(t) = y_eq + (y0 - y_eq) exp(-t/tau) + a wobble: the stop, the focusing position and amplitude,
+    and the time the smoothed position enters the band for good (tau ln(distance / band))."""
+    tau, window, half = 100e-6, 40e-6, 6e-6
+    t = np.linspace(0, 1.5e-3, 6001)
+    wobble = 0.02e-6 * np.sin(2 * np.pi * t / 5e-6)
+    y = 9e-6 + (6.9e-6 - 9e-6) * np.exp(-t / tau) + wobble
+    centre = np.column_stack([1.0 * t, np.full_like(t, 12e-6), y])          # x at 1 m/s
+    f = trajectory.focusing(t, centre, window, band=0.05, half_sides=(12e-6, half))
+    assert f["position_m"][1] == pytest.approx(9e-6, abs=1e-9)
+    assert f["amplitude_m"][1] == pytest.approx(0.02e-6, rel=0.02)
+    expected = tau * np.log(2.1e-6 / (0.05 * half))
+    assert f["time_s"] == pytest.approx(expected, abs=window / 4)
+    assert f["length_m"] == pytest.approx(f["time_s"], rel=1e-3)             # downstream at 1 m/s
+    assert f["max_lateral_speed_m_s"] == pytest.approx(2.1e-6 / tau, rel=0.15)    # the wobble's residue at t = 0
+    section = centre[:, 1:]
+    early = t <= 2.5 * window
+    assert not trajectory.focused(t[early], section[early], window, 0.01, (12e-6, half))
+    stop = next(k for k in range(100, len(t), 20) if trajectory.focused(t[:k], section[:k], window, 0.01, (12e-6, half)))
+    # drift per window below 0.01 half-side: exp(-t/tau) (1 - exp(-W/tau)) 2.1 um < 0.06 um
+    # the two windows' means differ by A (tau/W) (1 - exp(-W/tau))^2 exp(-(t - 2W)/tau), A = 2.1 um
+    drift = 2.1e-6 * tau / window * (1 - np.exp(-window / tau)) ** 2
+    assert t[stop] == pytest.approx(2 * window + tau * np.log(drift / (0.01 * half)), abs=window / 4)
+
+
+def test_the_mode_classifier_on_recorded_couette_histories_of_sph_and_overset():
+    """Both free methods' Couette runs (u = shear (z - H/2)): a spheroid turning in the flow-gradient plane."""
+    parsed = lammps.parse_log((LOGS / "couette.log.lammps").read_text())
+    col = parsed.table()
+    q = np.column_stack([col[f"f_body[1][{k}]"] for k in (10, 11, 12, 13)])
+    axes = {"sph": orientation.major_axis(q, parsed.body[1:])}
+    text = (LOGS / "overset.log.overPimpleDyMFoam").read_text()
+    matrices = [np.array(m.split(), float).reshape(3, 3) for m in re.findall(r"Orientation: \(([^)]*)\)", text)]
+    axes["overset"] = np.array([r[:, 0] for r in matrices])
+    for method, axis in axes.items():
+        gradient = np.tile([0.0, 1.0], (len(axis), 1))
+        frames, _ = trajectory.shear_frames(gradient)
+        e = trajectory.orbit_parameter(axis, frames, 2.0)
+        assert trajectory.mode_of(e) == "tumbling", method
+        assert np.min(e) > 0.99, method
+
+
+def test_newest_complete_checkpoint(tmp_path):
+    (tmp_path / "checkpoint.100.restart").write_bytes(b"x" * 10)
+    (tmp_path / "checkpoint.200.restart").write_bytes(b"x" * 10)
+    assert sph_migration.newest_checkpoint(tmp_path)[0] == 200
+    (tmp_path / "checkpoint.300.restart").write_bytes(b"x" * 4)             # cut off while written
+    assert sph_migration.newest_checkpoint(tmp_path)[0] == 200
+    for path in tmp_path.iterdir():
+        path.unlink()
+    assert sph_migration.newest_checkpoint(tmp_path) is None
+
+
+BAD_MIGRATION = [
+    ("particle.center=[8e-6,12e-6,1.0e-6]", "particle.center", "cut the wall"),
+    ("particle.center=[8e-6,12e-6,2.5e-6]", "particle.center", "SPH kernel's reach"),
+    ("particle.semi_axes=[7e-6,2e-6,2e-6]", "particle.semi_axes", "longer than the short side"),
+    ("particle.semi_axes=[1e-6,2e-6,2e-6]", "particle.semi_axes", "prolate"),
+    ("particle.density=1100.0", "particle.density", "neutrally buoyant"),
+    ("migration.release=spinning", "migration.release", "expected one of"),
+    ("migration.focus_band=0.005", "migration.focus_band", "migration.focus_tolerance"),
+    ("migration.sample_interval=1e-4", "migration.sample_interval", "a tenth of the focus window"),
+    ("run.end_time=1e-4", "run.end_time", "two focus windows"),
+    ("migration.releases=[[10e-6,6e-6]]", "migration.releases", "needs migration.particles"),
+    ("migration.particles=[[3e-6]]", "migration.particles", "rows of 2 numbers"),
+    ("fluid.viscosity=1e9", "fluid.viscosity", "largest flow velocity"),
+    ("migration.focus_tolerance=2", "migration.focus_tolerance", "in (0, 1]"),
+]
+
+
+@pytest.mark.parametrize("setting, name, why", BAD_MIGRATION)
+def test_bad_migration_scenes_are_refused_in_one_line_before_any_engine(setting, name, why, capsys):
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "sph", "--plan", "--set", setting]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
+
+
+@pytest.mark.parametrize("scene, setting", [("duct.toml", "fluid.viscosity=1e9"), ("lift_sphere.toml", "fluid.density=1.0"),
+                                            ("jeffery_l2.toml", "flow.shear_rate=1e12"),
+                                            ("migration_sphere.toml", "fluid.viscosity=1e9")])
+def test_a_flow_faster_than_any_liquid_flow_is_refused_in_every_kind_naming_its_key(scene, setting):
+    """The typo of a new user (1e9 for 1e-3 Pa s) gave a duct flow of 6e11 m/s: refused, the key named."""
+    with pytest.raises(SceneError) as error:
+        load(scene, setting)
+    [line] = error.value.lines
+    assert line.startswith(setting.split("=")[0] + " = ") and "allowed: <= 150 m/s" in line
+
+
+def test_every_case_of_the_reference_campaign_validates_with_a_cost(capsys):
+    scene = SCENES / "migration_reference.toml"
+    cases = load("migration_reference.toml").cases()
+    assert len(cases) == 18 and len({label for label, _ in cases}) == 18
+    for k in range(18):
+        assert main(["run", str(scene), "--method", "sph", "--case", str(k), "--plan"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "valid;" in line]
+    assert len(lines) == 18 and all("core_hours_to_end_time" in line for line in lines)
+    confinement = sorted({round(load("migration_reference.toml", *[f"{k}={v}" for k, v in o.items()]).derived()
+                                ["confinement"], 2) for _, o in cases})
+    assert confinement == [0.28, 0.36, 0.42, 0.55, 0.58, 0.77]
