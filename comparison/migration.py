@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import math
 from pathlib import Path
 
@@ -30,9 +31,6 @@ from core.scene import AUTO, OPTIONAL, fraction, key, particle_extents, positive
 FOCUS_DECAYS = 10           # auto focus window: this many slowest decay times of the duct, or two orbits
 END_DECAYS = 200            # auto run.end_time: an upper bound; the focusing stop ends a run sooner
 ORBIT_SAMPLES = 100         # auto sample interval: this many samples per Jeffery period (or 10 per decay time)
-CSV_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "axis_x", "axis_y", "axis_z",
-               "omega_x_1_s", "omega_y_1_s", "omega_z_1_s", "u_fluid_m_s", "vorticity_y_1_s", "vorticity_z_1_s",
-               "orbit_parameter")
 
 
 def _rows_of(width: int):
@@ -67,6 +65,9 @@ class Migration(Duct, kind="migration"):
                                          "a decay time)", positive),
         "migration.checkpoint_interval": key("float", AUTO, "migration: simulated time between checkpoints of "
                                              "engines that write them [s] (auto: the focus window)", positive),
+        "migration.lift_line": key("path", OPTIONAL, "migration: summary.json of a lift line of the same duct and "
+                                   "particle (`xcheck compare` of flow.kind = 'lift'): its C_L divided by the "
+                                   "wall-corrected Stokes drag is set against the migration's lateral velocity"),
         "migration.particles": key("vectors", OPTIONAL, "migration campaign: particles as [length 2a, aspect ratio "
                                    "a/b] rows [m, -], one case per particle and release", _rows_of(2)),
         "migration.releases": key("vectors", OPTIONAL, "migration campaign: release points as [y, z] rows from the "
@@ -162,6 +163,10 @@ class Migration(Duct, kind="migration"):
         errors = super(Duct, self).rules()
         if errors:
             return errors
+        if "migration.lift_line" in self.values:
+            errors = self._lift_line_rules()
+            if errors:
+                return errors
         if self["migration.focus_band"] <= self["migration.focus_tolerance"]:
             return [f"migration.focus_band = {self['migration.focus_band']!r}: allowed: > migration.focus_tolerance "
                     f"({self['migration.focus_tolerance']!r}), the stop's drift per window"]
@@ -172,6 +177,66 @@ class Migration(Duct, kind="migration"):
             return [f"run.end_time = {self['run.end_time']!r}: shorter than the two focus windows the criterion "
                     f"compares, allowed: >= {2 * self.focus_window:.4g} s (or migration.stop = 'end_time')"]
         return []
+
+    def _lift_line_rules(self) -> list[str]:
+        path = self["migration.lift_line"]
+        try:
+            stored = json.loads(Path(path).read_text())["scene"]
+            values, kind = stored["values"], stored["kind"]
+        except (ValueError, KeyError):
+            return [f"migration.lift_line = {path!r}: not the summary.json of an xcheck run, allowed: a lift line's"]
+        if kind != "lift" or "curves" not in json.loads(Path(path).read_text()):
+            return [f"migration.lift_line = {path!r}: holds flow.kind = {kind!r}, allowed: the summary.json of "
+                    "`xcheck compare` on a lift scene"]
+        same = ("channel.width", "channel.height", "fluid.density", "fluid.viscosity", "particle.semi_axes")
+        differ = [k for k in same if not np.allclose(values.get(k), self[k], rtol=1e-9)]
+        if differ or not math.isclose(stored["derived"]["body_force"], self.body_force, rel_tol=1e-6):
+            name = differ[0] if differ else "flow.body_force"
+            return [f"migration.lift_line = {path!r}: its {name} differs from this scene's, allowed: a lift line "
+                    "of the same duct, flow and particle"]
+        return []
+
+    def lift_line_velocity(self) -> dict | None:
+        """The lateral velocity the lift line predicts along its line: v = F_L / (6 pi mu a K), F_L =
+        C_L rho U_max^2 a^4 / H^2 (a the equal-volume radius), K = 1 + 9/8 a/d1 + 9/8 a/d2 the
+        first-order wall corrections of the two walls of the line (centre distances d1, d2; method of
+        reflections, Brenner's perpendicular approach), positive away from the centre."""
+        if "migration.lift_line" not in self.values:
+            return None
+        stored = json.loads(Path(self["migration.lift_line"]).read_text())
+        line = stored["scene"]["values"]["lift.line"]
+        method, curve = next(iter(stored["curves"].items()))
+        axis = "xyz".index(line)
+        half = self.sizes[axis] / 2
+        p, c_l, err = (np.asarray(curve[k], float) for k in ("position", "c_l", "error"))
+        a = self.radius
+        scale = self["fluid.density"] * self.u_max**2 * a**4 / self.short_side**2
+        correction = 1 + 9 / 8 * a / (half * (1 + p)) + 9 / 8 * a / (half * (1 - p))
+        drag = 6 * math.pi * self["fluid.viscosity"] * a * correction
+        return {"line": line, "method": method, "position": p, "velocity": c_l * scale / drag,
+                "velocity_error": err * scale / drag, "half_side": half}
+
+    def lift_line_check(self, t, centre) -> list[dict]:
+        """The migration's lateral velocity (averaged over an eighth of the focus window) where it
+        first crossed each position of the lift line, against the line's prediction."""
+        pred = self.lift_line_velocity()
+        if pred is None:
+            return []
+        axis = "xyz".index(pred["line"])
+        half = pred["half_side"]
+        along = (np.asarray(centre)[:, axis] - self.sizes[axis] / 2) / half
+        smooth = trajectory.running_mean(np.asarray(t), along[:, None] * half, self.focus_window / 8)[:, 0]
+        velocity = np.gradient(smooth, np.asarray(t))
+        rows = []
+        for p, v, e in zip(pred["position"], pred["velocity"], pred["velocity_error"]):
+            if p == 0:
+                continue
+            crossed = np.flatnonzero((along[:-1] - p) * (along[1:] - p) <= 0)
+            if crossed.size:
+                measured = float(velocity[crossed[0]] * np.sign(p))
+                rows.append({"position": float(p), "measured_m_s": measured, "predicted_m_s": float(v),
+                             "predicted_error_m_s": float(e), "ratio": measured / v if v else None})
+        return rows
 
     # --- scales ----------------------------------------------------------------------------------
     @property
@@ -245,14 +310,14 @@ class Migration(Duct, kind="migration"):
                                  gradient[:, 1], -gradient[:, 0], e])
         with open(run_dir / "trajectory.csv", "w", newline="") as f:
             writer = csv.writer(f)
-            writer.writerow(CSV_COLUMNS)
+            writer.writerow(trajectory.CSV_COLUMNS)
             writer.writerows(table.tolist())
         record.files["trajectory_csv"] = "trajectory.csv"
         if "trajectory_vtk" in self["outputs.write"]:
-            record.files["trajectory_vtk"] = write_vtk(run_dir / "trajectory.vtp", table)
+            record.files["trajectory_vtk"] = trajectory.write_vtk(run_dir / "trajectory.vtp", table)
         result = self._result(raw, found)
         record.diagnostics.update({"focused": result["focused_by_criterion"], "final_mode": result["final_mode"]})
-        plot(run_dir / "migration.png", self, {label: (raw, found)})
+        trajectory.plot(run_dir / "migration.png", self, {label: (raw, found)})
         record.files["plot"] = "migration.png"
         return result, _line(result)
 
@@ -273,6 +338,7 @@ class Migration(Duct, kind="migration"):
         if self.campaign:
             (length, ratio), (y, z) = self["migration.particles"][0], self["migration.releases"][0]
             out["case"] = case_label(length, ratio, y, z)
+        out["lift_line_check"] = self.lift_line_check(t, centre)
         if not out["focused_by_criterion"]:              # t_f is defined for a focused run only
             out["focusing_time_s"] = out["focusing_length_m"] = None
         last = t >= t[-1] - self.focus_window
@@ -292,9 +358,9 @@ class Migration(Duct, kind="migration"):
             body = self._campaign_html(done, labels, run_dir)
             summary["files"] = {"report": "report.html", "table": "campaign.csv"}
         else:
-            series = {labels[m]: _read_csv(run_dir / m / "trajectory.csv") for m in done}
+            series = {labels[m]: trajectory.read_csv(run_dir / m / "trajectory.csv") for m in done}
             series = {k: v for k, v in series.items() if v is not None}
-            plot(run_dir / "migration.png", self, {k: (raw, None) for k, raw in series.items()})
+            trajectory.plot(run_dir / "migration.png", self, {k: (raw, None) for k, raw in series.items()})
             body = self._pair_html(done, labels)
             summary["files"] = {"report": "report.html", "plot": "migration.png"}
         runs = [report.row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
@@ -331,6 +397,13 @@ class Migration(Duct, kind="migration"):
                 numbers = [v for v in values if isinstance(v, (int, float))]
                 cells.append(_fmt(values[0] - values[1]) if len(numbers) == 2 else "")
             rows.append(report.row(cells))
+        checks = [(labels[m], c) for m in names for c in done[m].get("lift_line_check", [])]
+        if checks:
+            rows.append(report.row(["lift line check", "measured [mm/s]", "held lift / drag [mm/s]", "ratio"], "th"))
+            for label, c in checks:
+                rows.append(report.row([f"{label} at {c['position']:+.2f}", f"{c['measured_m_s'] * 1e3:.3f}",
+                                        f"{c['predicted_m_s'] * 1e3:.3f} +- {c['predicted_error_m_s'] * 1e3:.3f}",
+                                        _fmt(c["ratio"])]))
         return (f"<table>{''.join(rows)}</table>"
                 '<p><img src="migration.png" alt="trajectory, orientation and rotation of each method"></p>'
                 "<p>Each method's folder holds its trajectory.csv (and trajectory.vtp for ParaView); "
@@ -396,91 +469,3 @@ def _line(r: dict) -> str:
         orbit = f", period {r['final_orbit']['period_s'] * 1e6:.1f} us ({r['final_orbit']['ratio']['period_s']:.3f} x Jeffery)"
     return (f"{'focused' if r['focused_by_criterion'] else 'not focused'} at (y, z) = ({y:.3f}, {z:.3f}) um, {tf}; "
             f"final mode {r['final_mode']}{orbit}")
-
-
-def _read_csv(path: Path) -> dict | None:
-    if not path.exists():
-        return None
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {"t": data[:, 0], "centre": data[:, 1:4], "velocity": data[:, 4:7], "axis": data[:, 7:10],
-            "omega": data[:, 10:13], "orbit_parameter": data[:, 16]}
-
-
-def write_vtk(path: Path, table: np.ndarray) -> str:
-    """The centre's path as a polyline with every column as point data (ParaView)."""
-    import pyvista
-
-    line = pyvista.lines_from_points(table[:, 1:4])
-    for i, name in enumerate(CSV_COLUMNS):
-        if name not in ("x_m", "y_m", "z_m"):
-            line.point_data[name] = table[:, i]
-    line.point_data["velocity"] = table[:, 4:7]
-    line.point_data["axis"] = table[:, 7:10]
-    line.save(str(path))
-    return path.name
-
-
-MODE_COLOURS = {"tumbling": "#fdd0a2", "kayaking": "#c6dbef", "logrolling": "#c7e9c0", "transitional": "#eeeeee"}
-
-
-def plot(path: Path, scene, series: dict) -> None:
-    """Section (y-z in the channel outline, release o and end x), y and z against time and against
-    downstream distance, the orbit parameter with a mode strip, the spin about the local vorticity
-    axis: one line per method (`series`: label -> (raw trajectory, derived or None))."""
-    plt = report.pyplot()
-    fig, ax = plt.subplots(2, 3, figsize=(14, 7.5))
-    w, hgt = scene["channel.width"] * 1e6, scene["channel.height"] * 1e6
-    ax[0, 0].plot([0, w, w, 0, 0], [0, 0, hgt, hgt, 0], "k-", lw=1.5)
-    for k, (label, (raw, found)) in enumerate(series.items()):
-        c = f"C{k}"
-        t, centre = (np.asarray(raw["t"]) - raw["t"][0]) * 1e6, np.asarray(raw["centre"]) * 1e6
-        ax[0, 0].plot(centre[:, 1], centre[:, 2], "-", color=c, label=label)
-        ax[0, 0].plot(*centre[0, 1:3], "o", color=c, mfc="none")
-        ax[0, 0].plot(*centre[-1, 1:3], "x", color=c, ms=8)
-        for j, style in ((1, "-"), (2, "--")):          # from the centre, in half-sides (1 = wall)
-            across = (centre[:, j] - (w, hgt)[j - 1] / 2) / ((w, hgt)[j - 1] / 2)
-            ax[0, 1].plot(t, across, style, color=c, label=f"{label}: {'yz'[j - 1]}")
-            ax[0, 2].plot(centre[:, 0] - centre[0, 0], across, style, color=c, label=f"{label}: {'yz'[j - 1]}")
-        u, gradient = scene.flow_at(raw["centre"])
-        frames, gamma = trajectory.shear_frames(gradient)
-        spin = -trajectory.in_frame(np.asarray(raw["omega"]), frames)[:, 2]
-        ax[1, 2].plot(t, spin / np.maximum(0.5 * gamma, 1e-300), "-", color=c, lw=1, label=label)
-        speed = np.abs(np.asarray(raw["velocity"])[:, 0] / np.maximum(u, 1e-300))
-        ax[1, 0].plot(t, speed, "-", color=c, lw=1, label=f"{label}: u_p / u_fluid")
-        if scene.aspect_ratio <= 1:                     # a sphere has no orbit: its lateral velocity instead
-            window = scene.focus_window / 8
-            lateral = np.gradient(trajectory.running_mean(np.asarray(raw["t"]), np.asarray(raw["centre"])[:, 1:3],
-                                                          window), np.asarray(raw["t"]), axis=0)
-            for j, style in ((0, "-"), (1, "--")):
-                ax[1, 1].plot(t, lateral[:, j] * 1e3, style, color=c, lw=1, label=f"{label}: v{'yz'[j]}")
-        else:
-            e = trajectory.orbit_parameter(np.asarray(raw["axis"]), frames, scene.aspect_ratio)
-            ax[1, 1].plot(t, e, "-", color=c, lw=1, label=label)
-            if found is not None and k == 0:
-                for seg in found["modes"]:
-                    ax[1, 1].axvspan((seg["start"] - raw["t"][0]) * 1e6, (seg["end"] - raw["t"][0]) * 1e6,
-                                     color=MODE_COLOURS.get(seg["mode"], "white"), alpha=0.6, lw=0)
-    ax[0, 0].set(xlim=(-0.05 * w, 1.05 * w), ylim=(-0.05 * hgt, 1.05 * hgt), aspect="equal",
-                 xlabel="y [um]", ylabel="z [um]", title="cross-section (o release, x end)")
-    ax[0, 1].set(xlabel="t [us]", ylabel="(y - W/2) / (W/2), (z - H/2) / (H/2)", title="position against time")
-    ax[0, 2].set(xlabel="downstream distance [um]", ylabel="from the centre / half-side",
-                 title="position against distance")
-    ax[1, 0].set(xlabel="t [us]", ylabel="u_particle / u_fluid at the centre", title="streamwise slip")
-    if scene.aspect_ratio <= 1:
-        ax[1, 1].set(xlabel="t [us]", ylabel="lateral velocity [mm/s]",
-                     title=f"lateral velocity (mean over {scene.focus_window / 8 * 1e6:.3g} us)")
-    else:
-        ax[1, 1].set(xlabel="t [us]", ylabel="e = C/(1+C)", ylim=(-0.05, 1.05),
-                     title="orbit parameter (0 logrolling, 1 tumbling; band: mode)")
-        for level in (trajectory.LOGROLLING_MAX, trajectory.TUMBLING_MIN):
-            ax[1, 1].axhline(level, color="grey", lw=0.6, ls=":")
-    ax[1, 2].set(xlabel="t [us]", ylabel="spin / (vorticity / 2)", title="spin about the local vorticity axis")
-    for a in ax.flat:
-        a.grid(alpha=0.3)
-        if a.get_legend_handles_labels()[0]:
-            a.legend(fontsize=7)
-    fig.suptitle(f"{scene.name}: Re = {scene.reynolds:.3g}, lambda = {scene.aspect_ratio:.3g}, "
-                 f"2a/H = {2 * scene['particle.semi_axes'][0] / scene.short_side:.3g}", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

@@ -1,4 +1,5 @@
-"""What a free particle's trajectory says, derived the same way for every engine.
+"""What a free particle's trajectory says, derived the same way for every engine, and what a run
+writes of it (trajectory.csv, a ParaView polyline, the figure).
 
 Input: time series of the centre (x unwrapped), the major axis, the body's angular velocity and
 the undisturbed flow's velocity gradient at the centre. The undisturbed duct flow u(y, z) e_x is
@@ -27,12 +28,18 @@ Focusing (both stated in the scene's keys and the report):
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
+
+from comparison import report
 
 LOGROLLING_MAX = 0.1
 TUMBLING_MIN = 0.9
 TRANSITION_DRIFT = 0.1
+CSV_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "axis_x", "axis_y", "axis_z",
+               "omega_x_1_s", "omega_y_1_s", "omega_z_1_s", "u_fluid_m_s", "vorticity_y_1_s", "vorticity_z_1_s",
+               "orbit_parameter")
 MIN_SHEAR = 1e-6            # of the largest shear rate on the path: below it the frame is undefined
 
 
@@ -182,3 +189,92 @@ def analyse(series: dict, gradient: np.ndarray, aspect_ratio: float, window: flo
         out["final_orbit"] = {**mean, "jeffery": jeffery,
                               "ratio": {k: mean[k] / jeffery[k] for k in ("period_s", "omega_min", "omega_max")}}
     return out
+
+
+# --- what a run writes: the table, the ParaView path, the figure -------------------------------
+def read_csv(path: Path) -> dict | None:
+    if not path.exists():
+        return None
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {"t": data[:, 0], "centre": data[:, 1:4], "velocity": data[:, 4:7], "axis": data[:, 7:10],
+            "omega": data[:, 10:13], "orbit_parameter": data[:, 16]}
+
+
+def write_vtk(path: Path, table: np.ndarray) -> str:
+    """The centre's path as a polyline with every column as point data (ParaView)."""
+    import pyvista
+
+    line = pyvista.lines_from_points(table[:, 1:4])
+    for i, name in enumerate(CSV_COLUMNS):
+        if name not in ("x_m", "y_m", "z_m"):
+            line.point_data[name] = table[:, i]
+    line.point_data["velocity"] = table[:, 4:7]
+    line.point_data["axis"] = table[:, 7:10]
+    line.save(str(path))
+    return path.name
+
+
+MODE_COLOURS = {"tumbling": "#fdd0a2", "kayaking": "#c6dbef", "logrolling": "#c7e9c0", "transitional": "#eeeeee"}
+
+
+def plot(path: Path, scene, series: dict) -> None:
+    """Section (y-z in the channel outline, release o and end x), y and z against time and against
+    downstream distance, the orbit parameter with a mode strip, the spin about the local vorticity
+    axis: one line per method (`series`: label -> (raw trajectory, derived or None))."""
+    plt = report.pyplot()
+    fig, ax = plt.subplots(2, 3, figsize=(14, 7.5))
+    w, hgt = scene["channel.width"] * 1e6, scene["channel.height"] * 1e6
+    ax[0, 0].plot([0, w, w, 0, 0], [0, 0, hgt, hgt, 0], "k-", lw=1.5)
+    for k, (label, (raw, found)) in enumerate(series.items()):
+        c = f"C{k}"
+        t, centre = (np.asarray(raw["t"]) - raw["t"][0]) * 1e6, np.asarray(raw["centre"]) * 1e6
+        ax[0, 0].plot(centre[:, 1], centre[:, 2], "-", color=c, label=label)
+        ax[0, 0].plot(*centre[0, 1:3], "o", color=c, mfc="none")
+        ax[0, 0].plot(*centre[-1, 1:3], "x", color=c, ms=8)
+        for j, style in ((1, "-"), (2, "--")):          # from the centre, in half-sides (1 = wall)
+            across = (centre[:, j] - (w, hgt)[j - 1] / 2) / ((w, hgt)[j - 1] / 2)
+            ax[0, 1].plot(t, across, style, color=c, label=f"{label}: {'yz'[j - 1]}")
+            ax[0, 2].plot(centre[:, 0] - centre[0, 0], across, style, color=c, label=f"{label}: {'yz'[j - 1]}")
+        u, gradient = scene.flow_at(raw["centre"])
+        frames, gamma = shear_frames(gradient)
+        spin = -in_frame(np.asarray(raw["omega"]), frames)[:, 2]
+        ax[1, 2].plot(t, spin / np.maximum(0.5 * gamma, 1e-300), "-", color=c, lw=1, label=label)
+        speed = np.abs(np.asarray(raw["velocity"])[:, 0] / np.maximum(u, 1e-300))
+        ax[1, 0].plot(t, speed, "-", color=c, lw=1, label=f"{label}: u_p / u_fluid")
+        if scene.aspect_ratio <= 1:                     # a sphere has no orbit: its lateral velocity instead
+            window = scene.focus_window / 8
+            lateral = np.gradient(running_mean(np.asarray(raw["t"]), np.asarray(raw["centre"])[:, 1:3],
+                                                          window), np.asarray(raw["t"]), axis=0)
+            for j, style in ((0, "-"), (1, "--")):
+                ax[1, 1].plot(t, lateral[:, j] * 1e3, style, color=c, lw=1, label=f"{label}: v{'yz'[j]}")
+        else:
+            e = orbit_parameter(np.asarray(raw["axis"]), frames, scene.aspect_ratio)
+            ax[1, 1].plot(t, e, "-", color=c, lw=1, label=label)
+            if found is not None and k == 0:
+                for seg in found["modes"]:
+                    ax[1, 1].axvspan((seg["start"] - raw["t"][0]) * 1e6, (seg["end"] - raw["t"][0]) * 1e6,
+                                     color=MODE_COLOURS.get(seg["mode"], "white"), alpha=0.6, lw=0)
+    ax[0, 0].set(xlim=(-0.05 * w, 1.05 * w), ylim=(-0.05 * hgt, 1.05 * hgt), aspect="equal",
+                 xlabel="y [um]", ylabel="z [um]", title="cross-section (o release, x end)")
+    ax[0, 1].set(xlabel="t [us]", ylabel="(y - W/2) / (W/2), (z - H/2) / (H/2)", title="position against time")
+    ax[0, 2].set(xlabel="downstream distance [um]", ylabel="from the centre / half-side",
+                 title="position against distance")
+    ax[1, 0].set(xlabel="t [us]", ylabel="u_particle / u_fluid at the centre", title="streamwise slip")
+    if scene.aspect_ratio <= 1:
+        ax[1, 1].set(xlabel="t [us]", ylabel="lateral velocity [mm/s]",
+                     title=f"lateral velocity (mean over {scene.focus_window / 8 * 1e6:.3g} us)")
+    else:
+        ax[1, 1].set(xlabel="t [us]", ylabel="e = C/(1+C)", ylim=(-0.05, 1.05),
+                     title="orbit parameter (0 logrolling, 1 tumbling; band: mode)")
+        for level in (LOGROLLING_MAX, TUMBLING_MIN):
+            ax[1, 1].axhline(level, color="grey", lw=0.6, ls=":")
+    ax[1, 2].set(xlabel="t [us]", ylabel="spin / (vorticity / 2)", title="spin about the local vorticity axis")
+    for a in ax.flat:
+        a.grid(alpha=0.3)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=7)
+    fig.suptitle(f"{scene.name}: Re = {scene.reynolds:.3g}, lambda = {scene.aspect_ratio:.3g}, "
+                 f"2a/H = {2 * scene['particle.semi_axes'][0] / scene.short_side:.3g}", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -32,7 +32,7 @@ class SceneError(InputError):
 
 @dataclass(frozen=True)
 class Key:
-    kind: str                  # float, int, str, bool, vector, vectors, strings
+    kind: str                  # float, int, str, bool, vector, vectors, strings, path
     default: Any               # None = required, AUTO = derived from other keys, OPTIONAL = may be absent
     doc: str
     check: Callable[[Any], bool] | None = None
@@ -126,6 +126,9 @@ def _coerce(name: str, spec: Key, value: Any) -> tuple[Any, str | None]:
     elif spec.kind == "bool":
         if not isinstance(value, bool):
             return None, bad + "expected true or false"
+    elif spec.kind == "path":
+        if not isinstance(value, str) or not Path(value).is_file():
+            return None, bad + "expected the path of an existing file"
     elif spec.kind == "str":
         if value not in spec.options:
             return None, bad + f"expected one of {', '.join(spec.options)}"

@@ -41,7 +41,7 @@ def write_deck(scene, run_dir: Path, restart_from: str = "none") -> tuple[Path, 
     extra = {**body_variables(scene, lay), "g": f"{scene.body_force * units.ACCELERATION:.10g}",
              "body_u": f"{velocity * units.VELOCITY:.10g}", "omega_y": f"{spin[1] / units.TIME:.10g}",
              "omega_z": f"{spin[2] / units.TIME:.10g}", "start_profile": start_profile(scene, lay, False),
-             "stop_file": STOP_FILE, "restart_from": restart_from}
+             "stop_file": STOP_FILE, "restart_from": restart_from, "resuming": str(int(restart_from != "none"))}
     deck = run_dir / "in.migration.lmp"
     deck.write_text(deck_header(scene, lay, plan, extra) + MIGRATION_DECK.read_text())
     return deck, lay, plan

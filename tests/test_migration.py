@@ -1,5 +1,6 @@
 """The migration scenario without engines: Jeffery orbits of known orbit constant, focusing on
 synthetic approaches, the recorded Couette histories of both free methods, refusals, the campaign."""
+import json
 import re
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from comparison import trajectory
-from core import orientation
+from core import orientation, record as records
 from core.scene import SceneError
 from sph_case import lammps, migration as sph_migration
 from tests.conftest import LOGS, SCENES, load
@@ -189,3 +190,35 @@ def test_every_case_of_the_reference_campaign_validates_with_a_cost(capsys):
     confinement = sorted({round(load("migration_reference.toml", *[f"{k}={v}" for k, v in o.items()]).derived()
                                 ["confinement"], 2) for _, o in cases})
     assert confinement == [0.28, 0.36, 0.42, 0.55, 0.58, 0.77]
+
+
+def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velocity(tmp_path):
+    """A lift line of the same duct and particle (its summary.json, here written by hand): a synthetic
+    migration moving at exactly the predicted velocity crosses each position at ratio 1; a line of
+    another particle is refused."""
+    lift = load("lift_sphere.toml")
+    summary = {"scene": lift.summary(), "curves": {"sph": {"position": [0.0, 0.1, 0.2, 0.3], "c_l": [0.0, 1.2, 1.9, 1.8],
+                                                           "error": [0.0, 0.1, 0.1, 0.2]}}}
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(records.clean(summary)))
+    scene = load("migration_sphere.toml", f"migration.lift_line='{path}'")
+    pred = scene.lift_line_velocity()
+    # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.60 there): about 3.3 mm/s
+    assert pred["velocity"][2] == pytest.approx(1.9 * scene.derived()["u_max"] ** 2 * 1000 * (1.8e-6) ** 4 / (12e-6) ** 2
+                                                / (6 * np.pi * 1e-3 * 1.8e-6 * (1 + 9 / 8 * 1.8 / 7.2 + 9 / 8 * 1.8 / 4.8)))
+    t = np.linspace(0, 8e-4, 8001)
+    z = np.empty_like(t)
+    z[0] = 6e-6 + 0.05 * 6e-6
+    for k in range(1, len(t)):                        # dz/dt = the predicted velocity at z (interpolated)
+        p = (z[k - 1] - 6e-6) / 6e-6
+        z[k] = z[k - 1] + np.interp(p, pred["position"], pred["velocity"]) * (t[k] - t[k - 1])
+    centre = np.column_stack([t, np.full_like(t, 12e-6), z])
+    rows = scene.lift_line_check(t, centre)
+    assert [r["position"] for r in rows] == [0.1, 0.2, 0.3]
+    for r in rows:
+        assert r["ratio"] == pytest.approx(1, abs=0.05)
+    other = load("lift_sphere.toml", "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
+    path.write_text(json.dumps(records.clean({"scene": other.summary(), "curves": summary["curves"]})))
+    with pytest.raises(SceneError) as error:
+        load("migration_sphere.toml", f"migration.lift_line='{path}'")
+    assert error.value.lines[0].startswith("migration.lift_line") and "particle.semi_axes differs" in error.value.lines[0]
