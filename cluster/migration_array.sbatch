@@ -8,13 +8,14 @@
 # over; a finished case is read back, not rerun. Once every case has finished:
 #   .venv/bin/xcheck compare scenes/migration_reference.toml --out results/migration_reference --resume
 # writes report.html and campaign.csv with one row per case. Slurm sends SIGTERM at the limit
-# (--signal gives the grace time): xcheck stops LAMMPS, keeps the logs and marks the case interrupted.
+# (--signal=B: sends it to the batch shell, which exec made xcheck, 120 s before the limit): xcheck
+# stops LAMMPS, keeps the logs and marks the case interrupted.
 #SBATCH --job-name=xcheck-migration
 #SBATCH --ntasks=32
 #SBATCH --time=24:00:00
-#SBATCH --signal=TERM@120
+#SBATCH --signal=B:TERM@120
 #SBATCH --output=slurm-%x-%A_%a.out
 set -euo pipefail
 scene=$1 method=$2 out=$3
-.venv/bin/xcheck run "$scene" --method "$method" --np "${SLURM_NTASKS:-1}" --case "$SLURM_ARRAY_TASK_ID" \
+exec .venv/bin/xcheck run "$scene" --method "$method" --np "${SLURM_NTASKS:-1}" --case "$SLURM_ARRAY_TASK_ID" \
     --out "$out" --resume

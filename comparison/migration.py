@@ -55,10 +55,11 @@ class Migration(Duct, kind="migration"):
                                       f"{FOCUS_DECAYS} slowest decay times of the duct, or two Jeffery periods at the "
                                       "mean shear rate U_max / (H/2) if longer)", positive),
         "migration.focus_tolerance": key("float", 0.01, "migration: focused once the window's mean position moved "
-                                         "less than this x the half-side from the window before's, along y and z",
+                                         "less than this x the short half-side from the window before's, along y "
+                                         "and z",
                                          fraction),
         "migration.focus_band": key("float", 0.05, "migration: the focusing time is when the position (averaged "
-                                    "over half a window) enters this x the half-side of the final one for good",
+                                    "over half a window) enters this x the short half-side of the final one for good",
                                     fraction),
         "migration.sample_interval": key("float", AUTO, "migration: trajectory sample interval [s] (auto: "
                                          f"{ORBIT_SAMPLES} per Jeffery period at U_max / (H/2), at most a tenth of "
@@ -110,6 +111,12 @@ class Migration(Duct, kind="migration"):
     @property
     def short_side(self) -> float:
         return min(self["channel.width"], self["channel.height"])
+
+    @property
+    def focus_scale(self) -> tuple[float, float]:
+        """The length the focusing tolerance and band multiply, along y and z: the short half-side on
+        both (the slow migration along the long side must meet the same drift per window)."""
+        return self.short_side / 2, self.short_side / 2
 
     def wall_gaps(self, semi_axes, centre) -> list[float]:
         """Gaps between the released particle and the four walls (y low, y high, z low, z high) [m]."""
@@ -188,6 +195,11 @@ class Migration(Duct, kind="migration"):
         if kind != "lift" or "curves" not in json.loads(Path(path).read_text()):
             return [f"migration.lift_line = {path!r}: holds flow.kind = {kind!r}, allowed: the summary.json of "
                     "`xcheck compare` on a lift scene"]
+        line = values.get("lift.line", "z")
+        off = self["particle.center"][3 - "xyz".index(line)] - self.sizes[3 - "xyz".index(line)] / 2
+        if abs(off) > 1e-3 * self.short_side:
+            return [f"migration.lift_line = {path!r}: the line is {line}, through the centre of the other side, but "
+                    f"particle.center is {off * 1e6:.3g} um off it, allowed: a release on the line"]
         same = ("channel.width", "channel.height", "fluid.density", "fluid.viscosity", "particle.semi_axes")
         differ = [k for k in same if not np.allclose(values.get(k), self[k], rtol=1e-9)]
         if differ or not math.isclose(stored["derived"]["body_force"], self.body_force, rel_tol=1e-6):
@@ -198,9 +210,10 @@ class Migration(Duct, kind="migration"):
 
     def lift_line_velocity(self) -> dict | None:
         """The lateral velocity the lift line predicts along its line: v = F_L / (6 pi mu a K), F_L =
-        C_L rho U_max^2 a^4 / H^2 (a the equal-volume radius), K = 1 + 9/8 a/d1 + 9/8 a/d2 the
-        first-order wall corrections of the two walls of the line (centre distances d1, d2; method of
-        reflections, Brenner's perpendicular approach), positive away from the centre."""
+        C_L rho U_max^2 a^4 / H^2 (a the equal-volume radius), K = 1 + 9/8 a/d1 + 9/8 a/d2 + 2 x 9/16 a/D
+        the first-order wall corrections (method of reflections, summed): the two walls of the line,
+        approached (Brenner; centre distances d1, d2), and the two it moves along (Faxen; D, at the
+        centre of the other side); positive away from the centre."""
         if "migration.lift_line" not in self.values:
             return None
         stored = json.loads(Path(self["migration.lift_line"]).read_text())
@@ -211,9 +224,11 @@ class Migration(Duct, kind="migration"):
         p, c_l, err = (np.asarray(curve[k], float) for k in ("position", "c_l", "error"))
         a = self.radius
         scale = self["fluid.density"] * self.u_max**2 * a**4 / self.short_side**2
-        correction = 1 + 9 / 8 * a / (half * (1 + p)) + 9 / 8 * a / (half * (1 - p))
+        across = self.sizes[3 - axis] / 2           # the other two walls, which the particle moves along
+        correction = (1 + 9 / 8 * a / (half * (1 + p)) + 9 / 8 * a / (half * (1 - p)) + 2 * 9 / 16 * a / across)
         drag = 6 * math.pi * self["fluid.viscosity"] * a * correction
-        return {"line": line, "method": method, "position": p, "velocity": c_l * scale / drag,
+        outward = np.where(p < 0, -1.0, 1.0)           # C_L is stored along +axis; away from the centre here
+        return {"line": line, "method": method, "position": p, "velocity": outward * c_l * scale / drag,
                 "velocity_error": err * scale / drag, "half_side": half}
 
     def lift_line_check(self, t, centre) -> list[dict]:
@@ -288,7 +303,7 @@ class Migration(Duct, kind="migration"):
         if self["migration.stop"] != "focused":
             return False
         return trajectory.focused(np.asarray(t), np.asarray(centre)[:, 1:3], self.focus_window,
-                                  self["migration.focus_tolerance"], self.half_sides)
+                                  self["migration.focus_tolerance"], self.focus_scale)
 
     def derived(self) -> dict:
         a = self["particle.semi_axes"][0]
@@ -304,7 +319,7 @@ class Migration(Duct, kind="migration"):
         trajectory.vtp (ParaView)."""
         u, gradient = self.flow_at(raw["centre"])
         found = trajectory.analyse(raw, gradient, self.aspect_ratio, self.focus_window,
-                                   self["migration.focus_band"], self.half_sides)
+                                   self["migration.focus_band"], self.focus_scale)
         e = found["orbit_parameter"] if found["orbit_parameter"] is not None else np.full(len(u), np.nan)
         table = np.column_stack([raw["t"], raw["centre"], raw["velocity"], raw["axis"], raw["omega"], u,
                                  gradient[:, 1], -gradient[:, 0], e])
@@ -330,7 +345,9 @@ class Migration(Duct, kind="migration"):
         out = {"release_m": centre[0].tolist(), "final_m": centre[-1].tolist(), "simulated_time_s": float(t[-1] - t[0]),
                "downstream_m": float(centre[-1, 0] - centre[0, 0]), "focusing_position_m": focus["position_m"],
                "amplitude_m": focus["amplitude_m"], "focusing_time_s": focus["time_s"],
-               "focusing_length_m": focus["length_m"], "focused_by_criterion": bool(self.focused(t, centre)),
+               "focusing_length_m": focus["length_m"],
+               "focused_by_criterion": trajectory.focused(t, centre[:, 1:3], self.focus_window,
+                                                          self["migration.focus_tolerance"], self.focus_scale),
                "max_lateral_speed_m_s": focus["max_lateral_speed_m_s"], "final_mode": found["final_mode"],
                "modes": found["modes"], "half_orbits": len(found["half_orbits"]),
                "final_orbit": found.get("final_orbit"), "final_orbit_parameter": found.get("final_orbit_parameter"),
@@ -380,8 +397,8 @@ class Migration(Duct, kind="migration"):
 
     def _criterion(self) -> str:
         return (f"stop once the mean position over a window of {self.focus_window * 1e6:.4g} us moved less than "
-                f"{self['migration.focus_tolerance']:g} x the half-side from the window before; focusing time when "
-                f"the position (mean over half a window) enters {self['migration.focus_band']:g} x the half-side of "
+                f"{self['migration.focus_tolerance']:g} x the short half-side from the window before; focusing time when "
+                f"the position (mean over half a window) enters {self['migration.focus_band']:g} x the short half-side of "
                 "the final one for good; modes from Jeffery's orbit constant e = C/(1+C) against the local vorticity "
                 f"axis (logrolling e < {trajectory.LOGROLLING_MAX:g}, tumbling e > {trajectory.TUMBLING_MIN:g}, "
                 "kayaking between)")

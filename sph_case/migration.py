@@ -63,7 +63,7 @@ def newest_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
     return found[-1] if found else None
 
 
-def _series(parsed: LogParser, lay: Layout, before_step: float = math.inf) -> dict:
+def _series(parsed: LogParser, lay: Layout, rho0: float, before_step: float = math.inf) -> dict:
     """The trajectory in SI from a parsed log's rows (each step once, the last row of it kept; rows
     before `before_step` only)."""
     col = parsed.table()
@@ -76,14 +76,14 @@ def _series(parsed: LogParser, lay: Layout, before_step: float = math.inf) -> di
             "force": np.column_stack([col[f"f_body[1][{k}]"] for k in (7, 8, 9)]) / units.FORCE,
             "quaternion": q, "axis": orientation.major_axis(q, parsed.body[1:]) if len(q) else np.zeros((0, 3)),
             "omega": np.column_stack([col[f"f_body[1][{k}]"] for k in (14, 15, 16)]) * units.TIME,
-            "density_spread": (col["c_rho_max"] - col["c_rho_min"]) / col["c_rho_max"][:1] if len(q) else np.zeros(0)}
+            "density_spread": (col["c_rho_max"] - col["c_rho_min"]) / rho0}
 
 
 def _joined(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[-1]}
 
 
-def _earlier_parts(run_dir: Path, lay: Layout, step0: int) -> list[dict]:
+def _earlier_parts(run_dir: Path, lay: Layout, rho0: float, step0: int) -> list[dict]:
     """The trajectory of the earlier attempts' logs up to the checkpoint's step, oldest first; the
     current log and screen are moved aside (log.partK.lammps, screen.partK.txt) and kept."""
     for name, stem, suffix in (("log.lammps", "log", ".lammps"), ("screen.txt", "screen", ".txt")):
@@ -98,7 +98,7 @@ def _earlier_parts(run_dir: Path, lay: Layout, step0: int) -> list[dict]:
         if p.body is None or not p.rows:
             continue
         end = step0 if k == len(parsed) - 1 else (parsed[k + 1].rows[0][0] if parsed[k + 1].rows else step0)
-        series = _series(p, lay, min(end, step0))
+        series = _series(p, lay, rho0, min(end, step0))
         if start is not None:
             series = {key: v[series["t"] > start] for key, v in series.items()}
         if len(series["t"]):
@@ -115,13 +115,14 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
     if resume and (found := newest_checkpoint(run_dir)):
         step0, path = found
         restart_from = path.name
-    lay = layout(scene)
+    lay, rho0 = layout(scene), scene["fluid.density"] * units.DENSITY
     if restart_from != "none":
-        earlier = _earlier_parts(run_dir, lay, step0)
+        earlier = _earlier_parts(run_dir, lay, rho0, step0)
         say(f"sph: resuming from {restart_from} (step {step0}), {sum(len(p['t']) for p in earlier)} earlier samples kept")
     deck, lay, plan = write_deck(scene, run_dir, restart_from)
     record = new_record(scene, lay, plan, np_ranks, deck.name)
     stop = run_dir / STOP_FILE
+    stop.unlink(missing_ok=True)            # one a killed run left behind would stop this one at once
     semi_axes = scene["particle.semi_axes"]
     state = {"checks": 0, "touched": None}
 
@@ -139,7 +140,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
         state["checks"] = chunks
         for _, old in checkpoints(run_dir)[:-KEPT_CHECKPOINTS]:
             old.unlink(missing_ok=True)
-        now = _joined(earlier + [_series(parsed, lay)])
+        now = _joined(earlier + [_series(parsed, lay, rho0)])
         t, centre = now["t"], now["centre"]
         gap = gap_to_walls(centre[-1], now["axis"][-1])
         if gap < 0 and state["touched"] is None:
@@ -157,7 +158,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
     with outcome(record):
         parsed = execute(run_dir, deck, record, np_ranks, watch, say, stop)
         record_body(scene, lay, record, parsed.body)
-        raw = _joined(earlier + [_series(parsed, lay)])
+        raw = _joined(earlier + [_series(parsed, lay, rho0)])
         record.diagnostics.update({
             "resumed_from_step": step0, "parts": len(earlier) + 1, "samples": len(raw["t"]),
             "simulated_time_s": float(raw["t"][-1]), "density_spread_final": float(raw["density_spread"][-1]),

@@ -203,9 +203,11 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     path.write_text(json.dumps(records.clean(summary)))
     scene = load("migration_sphere.toml", f"migration.lift_line='{path}'")
     pred = scene.lift_line_velocity()
-    # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.60 there): about 3.3 mm/s
+    # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.77 there: the line's two walls approached,
+    # the two lateral walls passed): about 3 mm/s
     assert pred["velocity"][2] == pytest.approx(1.9 * scene.derived()["u_max"] ** 2 * 1000 * (1.8e-6) ** 4 / (12e-6) ** 2
-                                                / (6 * np.pi * 1e-3 * 1.8e-6 * (1 + 9 / 8 * 1.8 / 7.2 + 9 / 8 * 1.8 / 4.8)))
+                                                / (6 * np.pi * 1e-3 * 1.8e-6 * (1 + 9 / 8 * 1.8 / 7.2 + 9 / 8 * 1.8 / 4.8
+                                                                                  + 2 * 9 / 16 * 1.8 / 12)))
     t = np.linspace(0, 8e-4, 8001)
     z = np.empty_like(t)
     z[0] = 6e-6 + 0.05 * 6e-6

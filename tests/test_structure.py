@@ -19,7 +19,7 @@ from tests.conftest import ROOT
 
 LAYERS = {"core": 0, "sph_case": 1, "foam_cases": 1, "meshes": 1, "comparison": 2, "xcheck": 3}
 ENGINE_PACKAGES = ("sph_case", "foam_cases")
-SCENARIO_MODULES = {"comparison/duct.py", "comparison/couette.py", "comparison/lift.py"}
+SCENARIO_MODULES = {"comparison/duct.py", "comparison/couette.py", "comparison/lift.py", "comparison/migration.py"}
 
 
 def project_imports():

@@ -45,7 +45,10 @@ def run_method(scene, method: str, run_dir: Path, np_ranks: int = 1, resume: boo
     run_dir.mkdir(parents=True, exist_ok=True)
     if scene.cases():
         return _run_cases(scene, method, run_dir, np_ranks, resume)
-    if resume and eng.resumes(scene, run_dir):
+    continuing = resume and eng.resumes(scene, run_dir)
+    # the settings a killed run was started with, for a later --resume to check
+    records.write_summary(run_dir, {"command": "run", "method": method, "status": "running", "scene": scene.summary()})
+    if continuing:
         record, raw = eng.run(scene, run_dir, np_ranks, say=say, resume=True)
     else:
         record, raw = eng.run(scene, run_dir, np_ranks, say=say)
@@ -76,7 +79,9 @@ def finished(run_dir: Path, scene, eng):
         return None
     summary = json.loads(path.read_text()) if path.exists() else {}
     done = summary.get("status") == "ok" and "result" in summary
-    if (done or eng.resumes(scene, run_dir)) and "scene" in summary:
+    # only a run that was stopped from outside continues; one that blew up or failed is rerun
+    resumable = summary.get("status") in ("interrupted", "running", None) and eng.resumes(scene, run_dir)
+    if (done or resumable) and "scene" in summary:
         stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
         changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
                          and k.split(".")[0] not in STUDY_SECTIONS)
@@ -85,7 +90,7 @@ def finished(run_dir: Path, scene, eng):
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
     if done:
         return records.RunRecord(**summary["record"]), summary["result"]
-    if eng.resumes(scene, run_dir):
+    if resumable:
         say(f"resume: {run_dir} did not finish ({summary.get('status', 'no summary')}); continuing from its checkpoint")
         return None
     aside = Path(f"{run_dir}.unfinished-{time.strftime('%Y%m%d-%H%M%S')}")
