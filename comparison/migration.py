@@ -66,9 +66,9 @@ class Migration(Duct, kind="migration"):
                                          "a decay time)", positive),
         "migration.checkpoint_interval": key("float", AUTO, "migration: simulated time between checkpoints of "
                                              "engines that write them [s] (auto: the focus window)", positive),
-        "migration.lift_line": key("path", OPTIONAL, "migration: summary.json of a lift line of the same duct and "
-                                   "particle (`xcheck compare` of flow.kind = 'lift'): its C_L divided by the "
-                                   "wall-corrected Stokes drag is set against the migration's lateral velocity"),
+        "compare.lift_line": key("path", OPTIONAL, "migration: summary.json of a lift line of the same duct and "
+                                 "particle (`xcheck compare` of flow.kind = 'lift'): the report sets its C_L over the "
+                                 "wall-corrected Stokes drag against the migration's lateral velocity"),
         "migration.particles": key("vectors", OPTIONAL, "migration campaign: particles as [length 2a, aspect ratio "
                                    "a/b] rows [m, -], one case per particle and release", _rows_of(2)),
         "migration.releases": key("vectors", OPTIONAL, "migration campaign: release points as [y, z] rows from the "
@@ -170,7 +170,7 @@ class Migration(Duct, kind="migration"):
         errors = super(Duct, self).rules()
         if errors:
             return errors
-        if "migration.lift_line" in self.values:
+        if "compare.lift_line" in self.values:
             errors = self._lift_line_rules()
             if errors:
                 return errors
@@ -186,25 +186,25 @@ class Migration(Duct, kind="migration"):
         return []
 
     def _lift_line_rules(self) -> list[str]:
-        path = self["migration.lift_line"]
+        path = self["compare.lift_line"]
         try:
             stored = json.loads(Path(path).read_text())["scene"]
             values, kind = stored["values"], stored["kind"]
         except (ValueError, KeyError):
-            return [f"migration.lift_line = {path!r}: not the summary.json of an xcheck run, allowed: a lift line's"]
+            return [f"compare.lift_line = {path!r}: not the summary.json of an xcheck run, allowed: a lift line's"]
         if kind != "lift" or "curves" not in json.loads(Path(path).read_text()):
-            return [f"migration.lift_line = {path!r}: holds flow.kind = {kind!r}, allowed: the summary.json of "
+            return [f"compare.lift_line = {path!r}: holds flow.kind = {kind!r}, allowed: the summary.json of "
                     "`xcheck compare` on a lift scene"]
         line = values.get("lift.line", "z")
         off = self["particle.center"][3 - "xyz".index(line)] - self.sizes[3 - "xyz".index(line)] / 2
         if abs(off) > 1e-3 * self.short_side:
-            return [f"migration.lift_line = {path!r}: the line is {line}, through the centre of the other side, but "
+            return [f"compare.lift_line = {path!r}: the line is {line}, through the centre of the other side, but "
                     f"particle.center is {off * 1e6:.3g} um off it, allowed: a release on the line"]
         same = ("channel.width", "channel.height", "fluid.density", "fluid.viscosity", "particle.semi_axes")
         differ = [k for k in same if not np.allclose(values.get(k), self[k], rtol=1e-9)]
         if differ or not math.isclose(stored["derived"]["body_force"], self.body_force, rel_tol=1e-6):
             name = differ[0] if differ else "flow.body_force"
-            return [f"migration.lift_line = {path!r}: its {name} differs from this scene's, allowed: a lift line "
+            return [f"compare.lift_line = {path!r}: its {name} differs from this scene's, allowed: a lift line "
                     "of the same duct, flow and particle"]
         return []
 
@@ -214,9 +214,9 @@ class Migration(Duct, kind="migration"):
         the first-order wall corrections (method of reflections, summed): the two walls of the line,
         approached (Brenner; centre distances d1, d2), and the two it moves along (Faxen; D, at the
         centre of the other side); positive away from the centre."""
-        if "migration.lift_line" not in self.values:
+        if "compare.lift_line" not in self.values:
             return None
-        stored = json.loads(Path(self["migration.lift_line"]).read_text())
+        stored = json.loads(Path(self["compare.lift_line"]).read_text())
         line = stored["scene"]["values"]["lift.line"]
         method, curve = next(iter(stored["curves"].items()))
         axis = "xyz".index(line)
@@ -355,7 +355,6 @@ class Migration(Duct, kind="migration"):
         if self.campaign:
             (length, ratio), (y, z) = self["migration.particles"][0], self["migration.releases"][0]
             out["case"] = case_label(length, ratio, y, z)
-        out["lift_line_check"] = self.lift_line_check(t, centre)
         if not out["focused_by_criterion"]:              # t_f is defined for a focused run only
             out["focusing_time_s"] = out["focusing_length_m"] = None
         last = t >= t[-1] - self.focus_window
@@ -378,7 +377,7 @@ class Migration(Duct, kind="migration"):
             series = {labels[m]: trajectory.read_csv(run_dir / m / "trajectory.csv") for m in done}
             series = {k: v for k, v in series.items() if v is not None}
             trajectory.plot(run_dir / "migration.png", self, {k: (raw, None) for k, raw in series.items()})
-            body = self._pair_html(done, labels)
+            body = self._pair_html(done, labels, series)
             summary["files"] = {"report": "report.html", "plot": "migration.png"}
         runs = [report.row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
         for method, (rec, _) in results.items():
@@ -403,7 +402,7 @@ class Migration(Duct, kind="migration"):
                 f"axis (logrolling e < {trajectory.LOGROLLING_MAX:g}, tumbling e > {trajectory.TUMBLING_MIN:g}, "
                 "kayaking between)")
 
-    def _pair_html(self, done: dict, labels: dict) -> str:
+    def _pair_html(self, done: dict, labels: dict, series: dict) -> str:
         names = list(done)
         head = ["quantity"] + [labels[m] for m in names] + (["difference"] if len(names) == 2 else [])
         rows = [report.row(head, "th")]
@@ -414,7 +413,7 @@ class Migration(Duct, kind="migration"):
                 numbers = [v for v in values if isinstance(v, (int, float))]
                 cells.append(_fmt(values[0] - values[1]) if len(numbers) == 2 else "")
             rows.append(report.row(cells))
-        checks = [(labels[m], c) for m in names for c in done[m].get("lift_line_check", [])]
+        checks = [(label, c) for label, raw in series.items() for c in self.lift_line_check(raw["t"], raw["centre"])]
         if checks:
             rows.append(report.row(["lift line check", "measured [mm/s]", "held lift / drag [mm/s]", "ratio"], "th"))
             for label, c in checks:

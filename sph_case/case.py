@@ -24,9 +24,9 @@ from sph_case import field, lift, migration, rotation, walls
 from sph_case.deck import NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, dt, dt_limit, h, layout, periodic_length, spacing
 from sph_case.lammps import lammps_command
 
-# atom-steps per second per core: a free sphere in scenes/lift_sphere.toml's duct, 54 560 atoms on 2 ranks
-# of the 2-core development machine (1.7 M atom-steps/s, docs/migration.md)
-PLAN_THROUGHPUT = 0.85e6
+# atom-steps per second per core, for --plan: scenes/migration_sphere.toml (54 560 atoms) on 2 ranks of the
+# 2-core machine measured 0.50 M atom-steps/s (docs/migration.md; an earlier session's machine, 1.7 M)
+PLAN_THROUGHPUT = 0.25e6
 OBSERVABLES = {"field": field, "rotation": rotation, "force": lift, "trajectory": migration}   # each writes its deck, runs it
 
 PROBE = """
@@ -154,6 +154,7 @@ class Sph(Engine, method="sph"):
         steps = math.ceil(scene.end_time / step)
         return {"atoms": lay.atoms, "dt_s": step, "steps_to_end_time": steps,
                 "core_hours_to_end_time": lay.atoms * steps / PLAN_THROUGHPUT / 3600,
+                "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / PLAN_THROUGHPUT / 3600,
                 "throughput_per_core": PLAN_THROUGHPUT}
 
     def resumes(self, scene, run_dir) -> bool:

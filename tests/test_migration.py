@@ -201,7 +201,7 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
                                                            "error": [0.0, 0.1, 0.1, 0.2]}}}
     path = tmp_path / "summary.json"
     path.write_text(json.dumps(records.clean(summary)))
-    scene = load("migration_sphere.toml", f"migration.lift_line='{path}'")
+    scene = load("migration_sphere.toml", f"compare.lift_line='{path}'")
     pred = scene.lift_line_velocity()
     # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.77 there: the line's two walls approached,
     # the two lateral walls passed): about 3 mm/s
@@ -222,5 +222,33 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     other = load("lift_sphere.toml", "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
     path.write_text(json.dumps(records.clean({"scene": other.summary(), "curves": summary["curves"]})))
     with pytest.raises(SceneError) as error:
-        load("migration_sphere.toml", f"migration.lift_line='{path}'")
-    assert error.value.lines[0].startswith("migration.lift_line") and "particle.semi_axes differs" in error.value.lines[0]
+        load("migration_sphere.toml", f"compare.lift_line='{path}'")
+    assert error.value.lines[0].startswith("compare.lift_line") and "particle.semi_axes differs" in error.value.lines[0]
+
+
+def test_judge_and_report_of_a_synthetic_migration(tmp_path):
+    """What a run writes (table, ParaView path, figure, result) and what compare writes (report with
+    the derived quantities and the lift line check), on a synthetic outward approach to 0.4."""
+    lift = load("lift_sphere.toml")
+    path = tmp_path / "lift.json"
+    path.write_text(json.dumps(records.clean({"scene": lift.summary(), "curves": {"sph": {
+        "position": [0.0, 0.2, 0.4], "c_l": [0.0, 1.9, 0.0], "error": [0.0, 0.1, 0.1]}}})))
+    scene = load("migration_sphere.toml", f"compare.lift_line='{path}'")
+    t = np.linspace(0, 1.5e-3, 3001)
+    z = 6e-6 + 6e-6 * (0.4 - 0.25 * np.exp(-t / 2e-4))
+    centre = np.column_stack([0.6 * t, np.full_like(t, 12e-6), z])
+    _, gradient = scene.flow_at(centre)
+    omega = np.column_stack([np.zeros_like(t), 0.5 * gradient[:, 1], -0.5 * gradient[:, 0]])
+    raw = {"t": t, "centre": centre, "velocity": np.gradient(centre, t, axis=0), "axis": np.tile([1.0, 0, 0], (len(t), 1)),
+           "omega": omega}
+    (tmp_path / "sph").mkdir()
+    record = records.RunRecord(method="sph")
+    result, line = scene.judge(record, raw, tmp_path / "sph", "SPH")
+    assert result["focused_by_criterion"] and result["final_mode"] == "sphere"
+    assert result["focusing_position_m"][1] == pytest.approx(8.4e-6, abs=0.01e-6)
+    assert result["spin_over_half_vorticity_final"] == pytest.approx(1, abs=1e-6)
+    assert result["focusing_time_s"] == pytest.approx(2e-4 * np.log(0.25 / 0.05), abs=1e-4)
+    assert {"trajectory_csv", "trajectory_vtk", "plot"} <= set(record.files) and "focused at" in line
+    summary = scene.report({"sph": (record, result)}, {"sph": "SPH"}, tmp_path)
+    html = (tmp_path / "report.html").read_text()
+    assert summary["status"] == "ok" and "lift line check" in html and (tmp_path / "migration.png").exists()
