@@ -30,6 +30,7 @@ from core.scene import AUTO, OPTIONAL, fraction, key, particle_extents, positive
 
 FOCUS_DECAYS = 10           # auto focus window: this many slowest decay times of the duct, or two orbits
 END_DECAYS = 200            # auto run.end_time: an upper bound; the focusing stop ends a run sooner
+PASSAGE = 0.05              # lift line check: the band around a position, in half-sides
 ORBIT_SAMPLES = 100         # auto sample interval: this many samples per Jeffery period (or 10 per decay time)
 
 
@@ -232,25 +233,27 @@ class Migration(Duct, kind="migration"):
                 "velocity_error": err * scale / drag, "half_side": half}
 
     def lift_line_check(self, t, centre) -> list[dict]:
-        """The migration's lateral velocity (averaged over an eighth of the focus window) where it
-        first crossed each position of the lift line, against the line's prediction."""
+        """The migration's mean lateral velocity away from the centre over its first passage through
+        each position of the lift line +- PASSAGE (in half-sides; one crossing is buried in the
+        acoustic noise), against the line's prediction there."""
         pred = self.lift_line_velocity()
         if pred is None:
             return []
         axis = "xyz".index(pred["line"])
-        half = pred["half_side"]
-        along = (np.asarray(centre)[:, axis] - self.sizes[axis] / 2) / half
-        smooth = trajectory.running_mean(np.asarray(t), along[:, None] * half, self.focus_window / 8)[:, 0]
-        velocity = np.gradient(smooth, np.asarray(t))
+        half, t = pred["half_side"], np.asarray(t)
+        away = np.abs(np.asarray(centre)[:, axis] - self.sizes[axis] / 2) / half
         rows = []
         for p, v, e in zip(pred["position"], pred["velocity"], pred["velocity_error"]):
-            if p == 0:
-                continue
-            crossed = np.flatnonzero((along[:-1] - p) * (along[1:] - p) <= 0)
-            if crossed.size:
-                measured = float(velocity[crossed[0]] * np.sign(p))
+            entered = np.flatnonzero(away >= abs(p) - PASSAGE)
+            if p == 0 or not entered.size or entered[0] == 0:
+                continue                            # released inside the band: no whole passage
+            left = np.flatnonzero(away[entered[0]:] >= abs(p) + PASSAGE)
+            if left.size:
+                i, j = entered[0], entered[0] + left[0]
+                measured = float((away[j] - away[i]) * half / (t[j] - t[i]))
                 rows.append({"position": float(p), "measured_m_s": measured, "predicted_m_s": float(v),
-                             "predicted_error_m_s": float(e), "ratio": measured / v if v else None})
+                             "predicted_error_m_s": float(e), "ratio": measured / v if v else None,
+                             "passage_s": [float(t[i]), float(t[j])]})
         return rows
 
     # --- scales ----------------------------------------------------------------------------------

@@ -208,9 +208,9 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     assert pred["velocity"][2] == pytest.approx(1.9 * scene.derived()["u_max"] ** 2 * 1000 * (1.8e-6) ** 4 / (12e-6) ** 2
                                                 / (6 * np.pi * 1e-3 * 1.8e-6 * (1 + 9 / 8 * 1.8 / 7.2 + 9 / 8 * 1.8 / 4.8
                                                                                   + 2 * 9 / 16 * 1.8 / 12)))
-    t = np.linspace(0, 8e-4, 8001)
+    t = np.linspace(0, 1.2e-3, 12001)
     z = np.empty_like(t)
-    z[0] = 6e-6 + 0.05 * 6e-6
+    z[0] = 6e-6 + 0.02 * 6e-6
     for k in range(1, len(t)):                        # dz/dt = the predicted velocity at z (interpolated)
         p = (z[k - 1] - 6e-6) / 6e-6
         z[k] = z[k - 1] + np.interp(p, pred["position"], pred["velocity"]) * (t[k] - t[k - 1])
