@@ -197,8 +197,10 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     migration moving at exactly the predicted velocity crosses each position at ratio 1; a line of
     another particle is refused."""
     lift = load("lift_sphere.toml")
-    summary = {"scene": lift.summary(), "curves": {"sph": {"position": [0.0, 0.1, 0.2, 0.3], "c_l": [0.0, 1.2, 1.9, 1.8],
-                                                           "error": [0.0, 0.1, 0.1, 0.2]}}}
+    # a plateau of C_L past 0.1: the mean velocity over a passage is then the prediction at its centre
+    summary = {"scene": lift.summary(), "curves": {"sph": {"position": [0.0, 0.1, 0.2, 0.3, 0.4],
+                                                           "c_l": [0.0, 1.9, 1.9, 1.9, 1.9],
+                                                           "error": [0.0, 0.1, 0.1, 0.2, 0.2]}}}
     path = tmp_path / "summary.json"
     path.write_text(json.dumps(records.clean(summary)))
     scene = load("migration_sphere.toml", f"compare.lift_line='{path}'")
@@ -210,13 +212,13 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
                                                                                   + 2 * 9 / 16 * 1.8 / 12)))
     t = np.linspace(0, 1.2e-3, 12001)
     z = np.empty_like(t)
-    z[0] = 6e-6 + 0.02 * 6e-6
+    z[0] = 6e-6 + 0.12 * 6e-6
     for k in range(1, len(t)):                        # dz/dt = the predicted velocity at z (interpolated)
         p = (z[k - 1] - 6e-6) / 6e-6
         z[k] = z[k - 1] + np.interp(p, pred["position"], pred["velocity"]) * (t[k] - t[k - 1])
     centre = np.column_stack([t, np.full_like(t, 12e-6), z])
     rows = scene.lift_line_check(t, centre)
-    assert [r["position"] for r in rows] == [0.1, 0.2, 0.3]
+    assert [r["position"] for r in rows] == [0.2, 0.3]          # 0.1's passage began before the release
     for r in rows:
         assert r["ratio"] == pytest.approx(1, abs=0.05)
     other = load("lift_sphere.toml", "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
