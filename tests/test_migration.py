@@ -218,7 +218,7 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
         z[k] = z[k - 1] + np.interp(p, pred["position"], pred["velocity"]) * (t[k] - t[k - 1])
     centre = np.column_stack([t, np.full_like(t, 12e-6), z])
     rows = scene.lift_line_check(t, centre)
-    assert [r["position"] for r in rows] == [0.2, 0.3]          # 0.1's passage began before the release
+    assert [r["position"] for r in rows] == [0.2, 0.3, 0.4]     # 0.1's passage began before the release
     for r in rows:
         assert r["ratio"] == pytest.approx(1, abs=0.05)
     other = load("lift_sphere.toml", "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
