@@ -205,7 +205,7 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     path.write_text(json.dumps(records.clean(summary)))
     scene = load("migration_sphere.toml", f"compare.lift_line='{path}'")
     pred = scene.lift_line_velocity()
-    # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.77 there: the line's two walls approached,
+    # C_L 1.9 at 0.2: F = 1.9 x 1.1e-10 N over 6 pi mu a K (K = 1.87 there: the line's two walls approached,
     # the two lateral walls passed): about 3 mm/s
     assert pred["velocity"][2] == pytest.approx(1.9 * scene.derived()["u_max"] ** 2 * 1000 * (1.8e-6) ** 4 / (12e-6) ** 2
                                                 / (6 * np.pi * 1e-3 * 1.8e-6 * (1 + 9 / 8 * 1.8 / 7.2 + 9 / 8 * 1.8 / 4.8
