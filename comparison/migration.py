@@ -106,10 +106,6 @@ class Migration(Duct, kind="migration"):
                 for (length, ratio), (y, z) in itertools.product(self["migration.particles"], self["migration.releases"])]
 
     @property
-    def half_sides(self) -> tuple[float, float]:
-        return self["channel.width"] / 2, self["channel.height"] / 2
-
-    @property
     def short_side(self) -> float:
         return min(self["channel.width"], self["channel.height"])
 
@@ -337,7 +333,7 @@ class Migration(Duct, kind="migration"):
         record.diagnostics.update({"focused": result["focused_by_criterion"], "final_mode": result["final_mode"]})
         trajectory.plot(run_dir / "migration.png", self, {label: (raw, found)})
         record.files["plot"] = "migration.png"
-        return result, _line(result)
+        return result, trajectory.summary_line(result)
 
     def _result(self, raw: dict, found: dict) -> dict:
         """The small, JSON-able part: what the report's table and `compare --resume` read back."""
@@ -409,12 +405,12 @@ class Migration(Duct, kind="migration"):
         names = list(done)
         head = ["quantity"] + [labels[m] for m in names] + (["difference"] if len(names) == 2 else [])
         rows = [report.row(head, "th")]
-        for what, get in QUANTITIES:
+        for what, get in trajectory.QUANTITIES:
             values = [get(done[m]) for m in names]
-            cells = [what] + [_fmt(v) for v in values]
+            cells = [what] + [trajectory.fmt(v) for v in values]
             if len(names) == 2:
                 numbers = [v for v in values if isinstance(v, (int, float))]
-                cells.append(_fmt(values[0] - values[1]) if len(numbers) == 2 else "")
+                cells.append(trajectory.fmt(values[0] - values[1]) if len(numbers) == 2 else "")
             rows.append(report.row(cells))
         checks = [(label, c) for label, raw in series.items() for c in self.lift_line_check(raw["t"], raw["centre"])]
         if checks:
@@ -422,17 +418,17 @@ class Migration(Duct, kind="migration"):
             for label, c in checks:
                 rows.append(report.row([f"{label} at {c['position']:+.2f}", f"{c['measured_m_s'] * 1e3:.3f}",
                                         f"{c['predicted_m_s'] * 1e3:.3f} +- {c['predicted_error_m_s'] * 1e3:.3f}",
-                                        _fmt(c["ratio"])]))
+                                        trajectory.fmt(c["ratio"])]))
         return (f"<table>{''.join(rows)}</table>"
                 '<p><img src="migration.png" alt="trajectory, orientation and rotation of each method"></p>'
                 "<p>Each method's folder holds its trajectory.csv (and trajectory.vtp for ParaView); "
                 "machine-readable: summary.json.</p>")
 
     def _campaign_html(self, done: dict, labels: dict, run_dir: Path) -> str:
-        rows, header = [], ["method", "case"] + [q for q, _ in QUANTITIES]
+        rows, header = [], ["method", "case"] + [q for q, _ in trajectory.QUANTITIES]
         for method, cases in done.items():
             for case in cases:
-                rows.append([labels[method], case["case"]] + [_fmt(get(case)) for _, get in QUANTITIES])
+                rows.append([labels[method], case["case"]] + [trajectory.fmt(get(case)) for _, get in trajectory.QUANTITIES])
         with open(run_dir / "campaign.csv", "w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(header)
@@ -445,46 +441,3 @@ class Migration(Duct, kind="migration"):
 
 def case_label(length: float, ratio: float, y: float, z: float) -> str:
     return f"L{length * 1e6:.4g}um-ar{ratio:g}-y{y * 1e6:.4g}-z{z * 1e6:.4g}"
-
-
-def _um(v) -> float | None:
-    return None if v is None else v * 1e6
-
-
-QUANTITIES = (
-    ("focusing y [um]", lambda r: _um(r["focusing_position_m"][0])),
-    ("focusing z [um]", lambda r: _um(r["focusing_position_m"][1])),
-    ("oscillation y, z [um]", lambda r: f"{r['amplitude_m'][0] * 1e6:.3f}, {r['amplitude_m'][1] * 1e6:.3f}"),
-    ("focusing time [us]", lambda r: _um(r["focusing_time_s"])),
-    ("focusing length [um]", lambda r: _um(r["focusing_length_m"])),
-    ("focused by the criterion", lambda r: "yes" if r["focused_by_criterion"] else "no"),
-    ("max lateral speed [mm/s]", lambda r: r["max_lateral_speed_m_s"] * 1e3),
-    ("final mode", lambda r: r["final_mode"]),
-    ("final orbit parameter e", lambda r: r["final_orbit_parameter"]),
-    ("period [us]", lambda r: _um(r["final_orbit"]["period_s"]) if r["final_orbit"] else None),
-    ("period / Jeffery", lambda r: r["final_orbit"]["ratio"]["period_s"] if r["final_orbit"] else None),
-    ("omega min / Jeffery", lambda r: r["final_orbit"]["ratio"]["omega_min"] if r["final_orbit"] else None),
-    ("omega max / Jeffery", lambda r: r["final_orbit"]["ratio"]["omega_max"] if r["final_orbit"] else None),
-    ("spin / half the vorticity (last window)", lambda r: r["spin_over_half_vorticity_final"]),
-    ("simulated time [us]", lambda r: _um(r["simulated_time_s"])),
-    ("smallest wall gap [um]", lambda r: _um(r["min_wall_gap_m"])),
-)
-
-
-def _fmt(value) -> str:
-    if value is None:
-        return "n/a"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _line(r: dict) -> str:
-    y, z = (v * 1e6 for v in r["focusing_position_m"])
-    tf = f"t_f = {r['focusing_time_s'] * 1e6:.1f} us, L_f = {r['focusing_length_m'] * 1e6:.1f} um" \
-        if r["focusing_time_s"] is not None else "no focusing time (not focused)"
-    orbit = ""
-    if r["final_orbit"]:
-        orbit = f", period {r['final_orbit']['period_s'] * 1e6:.1f} us ({r['final_orbit']['ratio']['period_s']:.3f} x Jeffery)"
-    return (f"{'focused' if r['focused_by_criterion'] else 'not focused'} at (y, z) = ({y:.3f}, {z:.3f}) um, {tf}; "
-            f"final mode {r['final_mode']}{orbit}")

@@ -1,5 +1,6 @@
 """What a free particle's trajectory says, derived the same way for every engine, and what a run
-writes of it (trajectory.csv, a ParaView polyline, the figure).
+writes of it (the derived quantities as a report tabulates them, trajectory.csv, a ParaView polyline,
+the figure).
 
 Input: time series of the centre (x unwrapped), the major axis, the body's angular velocity and
 the undisturbed flow's velocity gradient at the centre. The undisturbed duct flow u(y, z) e_x is
@@ -189,6 +190,50 @@ def analyse(series: dict, gradient: np.ndarray, aspect_ratio: float, window: flo
         out["final_orbit"] = {**mean, "jeffery": jeffery,
                               "ratio": {k: mean[k] / jeffery[k] for k in ("period_s", "omega_min", "omega_max")}}
     return out
+
+
+# --- the derived quantities as a report reads them -------------------------------------------
+def _um(v) -> float | None:
+    return None if v is None else v * 1e6
+
+
+QUANTITIES = (
+    ("focusing y [um]", lambda r: _um(r["focusing_position_m"][0])),
+    ("focusing z [um]", lambda r: _um(r["focusing_position_m"][1])),
+    ("oscillation y, z [um]", lambda r: f"{r['amplitude_m'][0] * 1e6:.3f}, {r['amplitude_m'][1] * 1e6:.3f}"),
+    ("focusing time [us]", lambda r: _um(r["focusing_time_s"])),
+    ("focusing length [um]", lambda r: _um(r["focusing_length_m"])),
+    ("focused by the criterion", lambda r: "yes" if r["focused_by_criterion"] else "no"),
+    ("max lateral speed [mm/s]", lambda r: r["max_lateral_speed_m_s"] * 1e3),
+    ("final mode", lambda r: r["final_mode"]),
+    ("final orbit parameter e", lambda r: r["final_orbit_parameter"]),
+    ("period [us]", lambda r: _um(r["final_orbit"]["period_s"]) if r["final_orbit"] else None),
+    ("period / Jeffery", lambda r: r["final_orbit"]["ratio"]["period_s"] if r["final_orbit"] else None),
+    ("omega min / Jeffery", lambda r: r["final_orbit"]["ratio"]["omega_min"] if r["final_orbit"] else None),
+    ("omega max / Jeffery", lambda r: r["final_orbit"]["ratio"]["omega_max"] if r["final_orbit"] else None),
+    ("spin / half the vorticity (last window)", lambda r: r["spin_over_half_vorticity_final"]),
+    ("simulated time [us]", lambda r: _um(r["simulated_time_s"])),
+    ("smallest wall gap [um]", lambda r: _um(r["min_wall_gap_m"])),
+)
+
+
+def fmt(value) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def summary_line(r: dict) -> str:
+    y, z = (v * 1e6 for v in r["focusing_position_m"])
+    tf = f"t_f = {r['focusing_time_s'] * 1e6:.1f} us, L_f = {r['focusing_length_m'] * 1e6:.1f} um" \
+        if r["focusing_time_s"] is not None else "no focusing time (not focused)"
+    orbit = ""
+    if r["final_orbit"]:
+        orbit = f", period {r['final_orbit']['period_s'] * 1e6:.1f} us ({r['final_orbit']['ratio']['period_s']:.3f} x Jeffery)"
+    return (f"{'focused' if r['focused_by_criterion'] else 'not focused'} at (y, z) = ({y:.3f}, {z:.3f}) um, {tf}; "
+            f"final mode {r['final_mode']}{orbit}")
 
 
 # --- what a run writes: the table, the ParaView path, the figure -------------------------------
