@@ -169,6 +169,10 @@ def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_pat
     assert stub.runs[-1] == 5.0 and len(list((out / "counter").glob("t5.unfinished-*"))) == 1
     assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "counter.cells=16"]) == 2
     assert "was run with counter.cells = 8, not 16: choose another --out" in capsys.readouterr().err
+    # another engine's settings leave this engine's runs as they are: read back, not refused or rerun
+    runs = list(stub.runs)
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "foam.cells_across=30"]) == 0
+    assert stub.runs == runs
 
 
 def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from comparison import bench as tables
 from comparison import fields
-from core import engine, record as records
+from core import engine, record as records, scene as scenes
 from core.engine import ENGINES
 
 
@@ -83,8 +83,10 @@ def finished(run_dir: Path, scene, eng):
     resumable = summary.get("status") in ("interrupted", "running", None) and eng.resumes(scene, run_dir)
     if (done or resumable) and "scene" in summary:
         stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
+        # another engine's settings do not change this engine's run
+        ignored = set(STUDY_SECTIONS) | {m for m in scenes.METHODS if m != eng.method}
         changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
-                         and k.split(".")[0] not in STUDY_SECTIONS)
+                         and k.split(".")[0] not in ignored)
         if changed:
             raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
