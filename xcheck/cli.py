@@ -34,7 +34,6 @@ EXIT = records.EXIT_CODES
 
 def cmd_run(args) -> int:
     scene = xcheck.load(args.scene, args.set)
-    studies.check_all([(scene, [args.method])])
     label = None
     if args.case is not None:           # one case of a multi-case scene, where `compare --resume` finds it
         cases = scene.cases()
@@ -43,7 +42,7 @@ def cmd_run(args) -> int:
                                     if cases else f"--case {args.case}: the scene is a single run, allowed: no --case")
         label, overrides = cases[args.case]
         scene = scene.with_values(overrides)
-        studies.check_all([(scene, [args.method])])
+    studies.check_all([(scene, [args.method])])          # (of a scene of cases: every case)
     if args.plan:
         plan = xcheck.ENGINES[args.method].plan(scene) or {}
         cost = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in plan.items())

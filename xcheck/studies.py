@@ -189,8 +189,11 @@ def stability(scene, run_dir: Path, np_ranks: int = 1) -> dict:
 
 
 def check_all(scenes_and_methods) -> None:
+    """Each scene, or each of its cases where it has them (a campaign's releases can differ in what
+    an engine allows: on a symmetry line or off it)."""
     for scene, methods in scenes_and_methods:
-        engine.check(scene, methods)
+        for one in [scene.with_values(overrides) for _, overrides in scene.cases()] or [scene]:
+            engine.check(one, methods)
 
 
 def throughput(scenes_, run_dir: Path, ranks=(1, 2), steps: int = 500) -> list[dict]:
