@@ -56,8 +56,9 @@ class Lift(Duct, kind="lift"):
                               "times of the duct", positive),
         "lift.standard_error": key("float", 0.05, "lift: SPH stops when the standard error of C_L (block averages) "
                                    "is below this, or at run.end_time", positive),
-        "lift.force_tolerance": key("float", 0.01, "lift: mesh iterations stop when the streamwise force and the "
-                                    "torque / a are below this x rho U_max^2 a^4 / H^2", positive),
+        "lift.force_tolerance": key("float", 0.01, "lift, migration (the lift map): mesh iterations stop when the "
+                                    "streamwise force and the torque / a are below this x rho U_max^2 a^4 / H^2",
+                                    positive),
         "bench.lift_position": key("float", 0.2, "bench, lift: the one position the bench refines",
                                    (lambda v: -1 < v < 1, "in (-1, 1)")),
     }

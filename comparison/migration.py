@@ -25,6 +25,7 @@ import numpy as np
 
 from comparison import report, trajectory
 from comparison.duct import Duct
+from comparison.lift import Lift
 from core import record as records
 from core.scene import AUTO, OPTIONAL, fraction, key, particle_extents, positive
 
@@ -70,6 +71,7 @@ class Migration(Duct, kind="migration"):
         "compare.lift_line": key("path", OPTIONAL, "migration: summary.json of a lift line of the same duct and "
                                  "particle (`xcheck compare` of flow.kind = 'lift'): the report sets its C_L over the "
                                  "wall-corrected Stokes drag against the migration's lateral velocity"),
+        "lift.force_tolerance": Lift.keys["lift.force_tolerance"],      # the mesh lift map's held solves
         "migration.particles": key("vectors", OPTIONAL, "migration campaign: particles as [length 2a, aspect ratio "
                                    "a/b] rows [m, -], one case per particle and release", _rows_of(2)),
         "migration.releases": key("vectors", OPTIONAL, "migration campaign: release points as [y, z] rows from the "
@@ -287,6 +289,11 @@ class Migration(Duct, kind="migration"):
         """Equal-volume radius (a b^2)^(1/3)."""
         a, b, _ = self["particle.semi_axes"]
         return (a * b * b) ** (1 / 3)
+
+    @property
+    def lift_scale(self) -> float:
+        """rho U_max^2 a^4 / H^2 (comparison/lift.py's convention): the held solves' force scale."""
+        return self["fluid.density"] * self.u_max**2 * self.radius**4 / self.short_side**2
 
     def auto_end_time(self) -> float:
         return END_DECAYS * self.decay_time

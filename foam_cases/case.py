@@ -4,6 +4,7 @@ Observable "field": the duct (template `duct/` edited with foamlib) -> blockMesh
 (serial, or decomposePar + MPI) -> cell-centre samples of the steady velocity.
 Observable "rotation": the quasi-static torque-free rates of a fixed spheroid (quasistatic.py).
 Observable "force": a held particle's lift, free along the flow and in rotation (lift.py).
+Observable "trajectory": a free particle's migration from a map of such held solves (liftmap.py).
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from core import units
 from core.engine import Engine
 from core.record import RunRecord, Unstable, outcome
 from core.scene import MIN_ACROSS, SceneError, key, positive
-from foam_cases import lift, quasistatic
+from foam_cases import lift, liftmap, quasistatic
 from foam_cases.openfoam import clone, decompose, stage
 
 TEMPLATE = Path(__file__).with_name("duct")
@@ -113,7 +114,8 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print):
 
 
 class Foam(Engine, method="foam"):
-    labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static", "force": "OpenFOAM (particle frame)"}
+    labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static", "force": "OpenFOAM (particle frame)",
+              "trajectory": "OpenFOAM lift map"}
     keys = {
         "foam.cells_across": key("int", 20, "cells across the smaller channel side (couette: background cells "
                                  "across the gap)", (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
@@ -124,6 +126,11 @@ class Foam(Engine, method="foam"):
         "foam.residual": key("float", 1e-8, "steady when the Ux initial residual of a step is below this (sets the "
                              "number of implicit steps)", positive),
         "foam.max_steps": key("int", 50, "limit on the implicit time steps", positive),
+        "foam.map_positions": key("vector", [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6], "migration: the lift map's held "
+                                  "positions, fractions of each half-side from the centre (along the release's "
+                                  "symmetry line, or a grid over its quadrant)",
+                                  (lambda v: len(v) >= 3 and v[0] == 0 and all(b > a for a, b in zip(v, v[1:]))
+                                   and v[-1] < 1, "at least three increasing values in [0, 1), the first 0")),
         "bench.foam_cells_across": key("vector", [10, 20, 40], "bench, duct and lift: OpenFOAM cells across",
                                        (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
                                         f"at least three values >= {MIN_ACROSS}")),
@@ -139,9 +146,51 @@ class Foam(Engine, method="foam"):
             errors = scene.refuse_closer_than(2 * coarse, "two surface cells of the coarser mesh")
             if errors:
                 raise SceneError(errors)
+        if scene.observable == "trajectory":
+            self._check_map(scene)
+
+    def _check_map(self, scene) -> None:
+        """The lift map's route: a fixed orientation (a sphere, or a prolate logrolling on its line),
+        the release inside the map, every map point clear of the walls by two coarse surface cells."""
+        where = liftmap.layout(scene)
+        a, b, _ = scene["particle.semi_axes"]
+        axis = np.abs(np.asarray(scene["particle.axis"], float)) / np.linalg.norm(scene["particle.axis"])
+        logrolling = where["line"] is not None and axis[where["spin_axes"][0]] > 1 - 1e-9
+        if a != b and not logrolling:
+            raise SceneError([f"particle.axis = {scene['particle.axis']!r}: the lift map holds the particle at a "
+                              "fixed orientation; a spheroid that tumbles or kayaks needs its orbit average (not "
+                              "built), allowed: a sphere, or a prolate released on a symmetry line with its axis "
+                              "along that line's vorticity"])
+        half = np.array(scene.sizes) / 2
+        offset = np.abs(np.asarray(scene["particle.center"]) - half)[where["axes"]] / half[where["axes"]]
+        reach = scene["foam.map_positions"][-1]
+        if np.any(offset > reach + 1e-9):
+            raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: the release lies at "
+                              f"{offset.max():.3g} of the half-side, outside the map, allowed: a last position "
+                              f">= {offset.max():.3g}"])
+        coarse = scene.short_side / lift.coarse_cells(scene) / 2 ** scene["foam.surface_level"]
+        for centre in liftmap.points(scene, where):
+            gap = min(scene.wall_gaps(scene["particle.semi_axes"], centre))
+            if gap < 2 * coarse:
+                where_um = ", ".join(f"{v * 1e6:.4g}" for v in centre[1:])
+                raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: at (y, z) = ({where_um}) um "
+                                  f"the particle's gap to the wall ({max(gap, 0.0) * 1e6:.3g} um) is below two surface cells of "
+                                  f"the coarser mesh ({2 * coarse * 1e6:.3g} um), allowed: smaller fractions"])
+
+    def plan(self, scene):
+        """The lift map's size: points, meshes and the held solves it takes (4-5 per point and mesh,
+        measured: docs/migration.md)."""
+        if scene.observable != "trajectory":
+            return None
+        where = liftmap.layout(scene)
+        n = len(liftmap.points(scene, where))
+        return {"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant", "map_points": n,
+                "meshes": f"{lift.coarse_cells(scene)} and {scene['foam.cells_across']} cells across",
+                "held_solves_about": 2 * n * (3 + len(where["axes"]))}
 
     def run(self, scene, run_dir, np_ranks=1, say=print):
-        runner = {"field": run_field, "rotation": quasistatic.run_rotation, "force": lift.run_lift}[scene.observable]
+        runner = {"field": run_field, "rotation": quasistatic.run_rotation, "force": lift.run_lift,
+                  "trajectory": liftmap.run_trajectory}[scene.observable]
         return runner(scene, run_dir, np_ranks, say)
 
     def bench_levels(self, scene):

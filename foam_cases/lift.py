@@ -41,11 +41,11 @@ def coarse_cells(scene) -> int:
     return round(COARSE * scene["foam.cells_across"])
 
 
-def write_case(scene, case_dir: Path, across: int, np_ranks: int) -> None:
-    """The duct with `across` background cells across its short side, restarting each solve from
-    the last, and the scene's body force."""
+def write_case(scene, case_dir: Path, across: int, np_ranks: int, centre) -> None:
+    """The duct with `across` background cells across its short side and the particle at `centre`,
+    restarting each solve from the last, and the scene's body force."""
     quasistatic.write_body_case(TEMPLATE, scene, case_dir, scene.short_side * units.LENGTH / across,
-                                scene["particle.axis"], np_ranks)
+                                scene["particle.axis"], np_ranks, centre)
     FoamFile(case_dir / "system/controlDict")["startFrom"] = "latestTime"
     FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
         [[scene.body_force, 0.0, 0.0], 0.0]
@@ -61,21 +61,23 @@ def last_row(path: Path) -> np.ndarray:
 
 
 class Solver:
-    """Steady solves of one mesh at given (U_p, omega): force and torque on the particle."""
+    """Steady solves of one mesh: force and torque on the particle moving along the flow at U_p
+    (the walls at -U_p in its frame), turning at omega and, for a resistance, moving across the
+    flow at a small `lateral` velocity (imposed on its surface: the quasi-steady resistance of the
+    instantaneous configuration)."""
 
-    def __init__(self, scene, case_dir: Path, np_ranks: int, say):
-        self.scene, self.case_dir, self.np_ranks, self.say = scene, case_dir, np_ranks, say
-        self.arm = quasistatic.face_centres(case_dir) - np.asarray(scene["particle.center"])
+    def __init__(self, case_dir: Path, centre, np_ranks: int):
+        self.case_dir, self.np_ranks = case_dir, np_ranks
+        self.arm = quasistatic.face_centres(case_dir) - np.asarray(centre)
         self.areas = quasistatic.face_areas(case_dir)
-        self.axis = np.eye(3)[scene.spin_axis]
         self.solves, self.iterations = 0, []
 
-    def __call__(self, u_p: float, omega: float) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, u_p: float, omega, lateral=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
         case, start = self.case_dir, latest_time(self.case_dir)
         velocity = FoamFile(case / start / "U")
         velocity["boundaryField", "walls"] = {"type": "fixedValue", "value": [-u_p, 0.0, 0.0]}
-        spin = quasistatic.without_net_flux(np.cross(omega * self.axis, self.arm), self.areas)
-        velocity["boundaryField", "particle"] = {"type": "fixedValue", "value": spin}
+        surface = quasistatic.without_net_flux(np.cross(omega, self.arm) + np.asarray(lateral), self.areas)
+        velocity["boundaryField", "particle"] = {"type": "fixedValue", "value": surface}
         FoamFile(case / "system/controlDict")["endTime"] = int(start) + ITERATION_LIMIT
         tag = f"{self.solves}"
         if self.np_ranks > 1:
@@ -94,25 +96,27 @@ class Solver:
         return last_row(out / "force.dat"), last_row(out / "moment.dat")
 
 
-def free_motion(scene, solve: Solver, guess: np.ndarray, jacobian: np.ndarray | None, say):
-    """Newton steps on (streamwise force + body force on the particle, torque / a), scaled by the
-    lift scale; returns (U_p, omega), force, torque, residual, Jacobian."""
+def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, jacobian: np.ndarray | None, say):
+    """Newton steps on (streamwise force + body force on the particle, torque components about
+    spin_axes / a), scaled by the lift scale; the state is (U_p, omega along spin_axes). Returns the
+    state, force, torque, residual and Jacobian."""
     scale, a = scene.lift_scale, scene.radius
     a_, b_, _ = scene["particle.semi_axes"]
     weight = scene["particle.density"] if scene["particle.density"] != "auto" else scene["fluid.density"]
     weight *= 4 / 3 * np.pi * a_ * b_ * b_ * scene.body_force
-    k = scene.spin_axis
 
     def residual(state):
-        force, moment = solve(*state)
-        return np.array([(force[0] + weight) / scale, moment[k] / (scale * a)]), force, moment
+        omega = np.zeros(3)
+        omega[spin_axes] = state[1:]
+        force, moment = solve(state[0], omega)
+        return np.array([(force[0] + weight) / scale, *(moment[spin_axes] / (scale * a))]), force, moment
 
     state = np.array(guess, float)
     r, force, moment = residual(state)
     if jacobian is None:
-        steps = np.array([STEP * scene.u_max, STEP * scene.u_max / scene.short_side])
+        steps = np.array([STEP * scene.u_max] + [STEP * scene.u_max / scene.short_side] * len(spin_axes))
         columns = []
-        for i in range(2):
+        for i in range(len(state)):
             probe = state.copy()
             probe[i] += steps[i]
             columns.append((residual(probe)[0] - r) / steps[i])
@@ -126,36 +130,47 @@ def free_motion(scene, solve: Solver, guess: np.ndarray, jacobian: np.ndarray | 
         r_new, force, moment = residual(state)
         jacobian = jacobian + np.outer(r_new - r - jacobian @ step, step) / (step @ step)     # Broyden
         r = r_new
-        say(f"foam:   U_p = {state[0]:.6g} m/s, omega = {state[1]:.6g} rad/s: residual force {r[0]:+.2e}, "
-            f"torque {r[1]:+.2e} (x lift scale)")
+        say(f"foam:   U_p = {state[0]:.6g} m/s, omega = {', '.join(f'{w:.6g}' for w in state[1:])} rad/s: "
+            f"residuals {', '.join(f'{v:+.2e}' for v in r)} (x lift scale)")
     if np.max(np.abs(r)) > tolerance:
         raise Failed(f"streamwise force and torque not below lift.force_tolerance = {tolerance:g} after "
-                     f"{MAX_NEWTON} Newton steps (residuals {r[0]:+.2e}, {r[1]:+.2e})")
+                     f"{MAX_NEWTON} Newton steps (residuals {', '.join(f'{v:+.2e}' for v in r)})")
     return state, force, moment, r, jacobian
+
+
+def hold(scene, case_dir: Path, across: int, centre, spin_axes: list[int], np_ranks: int,
+         guess: np.ndarray, jacobian: np.ndarray | None, say) -> tuple[dict, Solver]:
+    """Mesh the duct with the particle held at `centre` and find its free motion: the mesh's
+    result (force, torque, U_p, spin, residual, Jacobian, cost) and its solver, for further solves."""
+    write_case(scene, case_dir, across, np_ranks, centre)
+    quality = quasistatic.mesh(case_dir)
+    if not quality["geometry_ok"]:
+        raise Failed(f"checkMesh failed with {across} cells across (see {case_dir}/log.checkMesh)")
+    solve = Solver(case_dir, centre, np_ranks)
+    say(f"foam: {across} cells across: {quality['cells']} cells, {quality['particle_faces']} particle faces")
+    state, force, moment, r, jacobian = free_motion(scene, solve, spin_axes, guess, jacobian, say)
+    omega = np.zeros(3)
+    omega[spin_axes] = state[1:]
+    return {"force_N": force, "torque_Nm": moment, "u_p_m_s": state[0], "omega_rad_s": omega, "state": state,
+            "residual": r, "jacobian": jacobian, "solves": solve.solves, "simple_iterations": solve.iterations,
+            "cells": quality["cells"], "mesh_quality": quality}, solve
 
 
 def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
     """The lift at the scene's one position on two meshes; (RunRecord, lift observable)."""
     record = RunRecord(method="foam", ranks=np_ranks)
-    velocity, spin = scene.undisturbed(scene["particle.center"])
-    guess, jacobian, found = np.array([velocity, spin[scene.spin_axis]]), None, {}
+    centre, k = scene["particle.center"], scene.spin_axis
+    velocity, spin = scene.undisturbed(centre)
+    guess, jacobian, found = np.array([velocity, spin[k]]), None, {}
     raw = None
     with outcome(record):
         for across in (coarse_cells(scene), scene["foam.cells_across"]):
-            case_dir = run_dir / f"n{across}"
-            write_case(scene, case_dir, across, np_ranks)
-            quality = quasistatic.mesh(case_dir)
-            if not quality["geometry_ok"]:
-                raise Failed(f"checkMesh failed with {across} cells across (see {case_dir}/log.checkMesh)")
-            solve = Solver(scene, case_dir, np_ranks, say)
-            say(f"foam: {across} cells across: {quality['cells']} cells, {quality['particle_faces']} particle faces")
-            state, force, moment, r, jacobian = free_motion(scene, solve, guess, jacobian, say)
-            guess = state
-            found[across] = {"force_N": force, "torque_Nm": moment, "u_p_m_s": state[0], "omega_rad_s": state[1],
-                             "residual": r, "solves": solve.solves, "simple_iterations": solve.iterations,
-                             "cells": quality["cells"], "mesh_quality": quality}
-            say(f"foam: {across} cells across: lift {force[scene.line_axis] * 1e9:+.5f} nN, U_p = {state[0]:.5g} m/s "
-                f"(undisturbed {velocity:.5g}), omega = {state[1]:.5g} rad/s, {solve.solves} solves")
+            result, solve = hold(scene, run_dir / f"n{across}", across, centre, [k], np_ranks, guess, jacobian, say)
+            guess, jacobian = result.pop("state"), result.pop("jacobian")
+            result["omega_rad_s"] = result["omega_rad_s"][k]
+            found[across] = result
+            say(f"foam: {across} cells across: lift {result['force_N'][scene.line_axis] * 1e9:+.5f} nN, U_p = "
+                f"{guess[0]:.5g} m/s (undisturbed {velocity:.5g}), omega = {guess[1]:.5g} rad/s, {solve.solves} solves")
         coarse, best = found[coarse_cells(scene)], found[scene["foam.cells_across"]]
         record.counts = {"cells": best["cells"], "solves": coarse["solves"] + best["solves"]}
         record.diagnostics.update({"meshes": {f"n{k}": v for k, v in found.items()},

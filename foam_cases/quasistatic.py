@@ -31,9 +31,11 @@ def orientations(scene) -> np.ndarray:
     return np.linspace(0, np.pi / 2, scene["foam.orientations"])
 
 
-def write_body_case(template: Path, scene, case_dir: Path, cell: float, axis, np_ranks: int) -> None:
+def write_body_case(template: Path, scene, case_dir: Path, cell: float, axis, np_ranks: int,
+                    centre=None) -> None:
     """Clone a body-fitted template (a blockMesh box of cubes of side `cell` [um], snappyHexMesh
-    around the scene's particle with its major axis along `axis`) and size it from the scene."""
+    around the scene's particle, at `centre` [m] or the scene's, with its major axis along `axis`)
+    and size it from the scene."""
     clone(template, case_dir)
     um = units.LENGTH
     length, width, height = (scene[f"channel.{k}"] * um for k in ("length", "width", "height"))
@@ -44,7 +46,7 @@ def write_body_case(template: Path, scene, case_dir: Path, cell: float, axis, np
     level = scene["foam.surface_level"]
     snappy["castellatedMeshControls", "refinementSurfaces", "particle", "level"] = [level, level]
     snappy["castellatedMeshControls", "locationInMesh"] = [0.5013 * cell, 0.5017 * cell, 0.5019 * cell]
-    centre = np.asarray(scene["particle.center"], float)
+    centre = np.asarray(scene["particle.center"] if centre is None else centre, float)
     (case_dir / "constant/triSurface").mkdir(exist_ok=True)       # (git keeps no empty folder)
     spheroid.write_stl(case_dir / "constant/triSurface/particle.stl",
                        spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um, axis))

@@ -254,3 +254,61 @@ def test_judge_and_report_of_a_synthetic_migration(tmp_path):
     summary = scene.report({"sph": (record, result)}, {"sph": "SPH"}, tmp_path)
     html = (tmp_path / "report.html").read_text()
     assert summary["status"] == "ok" and "lift line check" in html and (tmp_path / "migration.png").exists()
+
+
+# --- the lift-map route (foam_cases/liftmap.py) on synthetic maps with a known trajectory ----------
+# dq/dt = F(q) / R with F = c q (q*^2 - q^2), R constant: an odd cubic (the interpolating splines carry
+# it exactly), stable at +-q*; q^2 = q*^2 / (1 + (q*^2 / q0^2 - 1) exp(-2 c q*^2 t / R)).
+C, R, Q_STAR, U_P = 2e6, 3e-8, 2e-6, 0.9           # N/m^3, N s/m, m, m/s
+
+
+def cubic_force(q):
+    return C * q * (Q_STAR**2 - q**2)
+
+
+def logistic(q0, t):
+    return np.sign(q0) * Q_STAR / np.sqrt(1 + (Q_STAR**2 / q0**2 - 1) * np.exp(-2 * C * Q_STAR**2 * t / R))
+
+
+def test_lift_map_trajectory_along_a_line_follows_the_exact_one_and_mirrors_the_other_side():
+    """Held points on the lower side only (q <= 0): the mirrored spline gives the upper side too."""
+    from foam_cases import liftmap
+    q = -np.linspace(0, 4e-6, 6)[:, None]
+    omega = np.column_stack([np.zeros(6), -1e4 * q[:, 0] / 1e-6, np.zeros(6)])
+    field = liftmap.LiftMap([2], q, cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
+    assert field.at([-1e-6])[0][0] == pytest.approx(cubic_force(-1e-6), rel=1e-9)
+    assert field.at([1e-6])[0][0] == pytest.approx(cubic_force(1e-6), rel=1e-9)        # the mirror
+    assert field.at([1e-6])[3][1] == pytest.approx(-1e4, rel=1e-9)                      # the spin odd
+    tau = R / (2 * C * Q_STAR**2)
+    for q0 in (0.5e-6, -0.5e-6):
+        path, why = liftmap.trajectory(field, [1e-5, 0.0, q0], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+        assert why == "run.end_time"
+        np.testing.assert_allclose(path["centre"][:, 2], logistic(q0, path["t"]), atol=1e-4 * Q_STAR)
+        np.testing.assert_allclose(path["centre"][:, 0], 1e-5 + U_P * path["t"], rtol=1e-9)
+        assert path["centre"][-1, 2] == pytest.approx(np.sign(q0) * Q_STAR, rel=1e-3)
+    # the criterion stops it; outward of an unstable map it leaves the map, said, not extrapolated
+    path, why = liftmap.trajectory(field, [0, 0, 0.5e-6], 12 * tau, tau / 50, lambda t, c: t[-1] > 3 * tau, [1, 0, 0])
+    assert why == "focused" and 3 * tau < path["t"][-1] < 3.1 * tau
+    away = liftmap.LiftMap([2], q, -cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
+    path, why = liftmap.trajectory(away, [0, 0, 2.5e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+    assert why == "left the map" and abs(path["centre"][-1, 2]) <= 4e-6
+
+
+def test_lift_map_over_a_quadrant_mirrors_by_parity_and_integrates_both_directions():
+    """A quadrant grid (y < 0, z > 0) of decoupled cubic lifts and a diagonal resistance: the
+    particle goes to (-q*, q*/2) along the exact curves of each direction."""
+    from foam_cases import liftmap
+    fractions = np.linspace(0, 1, 6)
+    q = np.array([(-6e-6 * fy, 3e-6 * fz) for fy in fractions for fz in fractions])
+    force = np.column_stack([cubic_force(q[:, 0]), 8 * C * q[:, 1] * ((Q_STAR / 2)**2 - q[:, 1]**2)])
+    resistance = np.tile(np.diag([R, 2 * R]), (len(q), 1, 1))
+    omega = np.column_stack([np.zeros(len(q)), 1e9 * q[:, 1], -1e9 * q[:, 0]])
+    field = liftmap.LiftMap([1, 2], q, force, resistance, np.full(len(q), U_P), omega)
+    f, r, u, w = field.at([1e-6, -0.5e-6])                # the opposite quadrant, by parity
+    assert f == pytest.approx([cubic_force(1e-6), 8 * C * -0.5e-6 * ((Q_STAR / 2)**2 - 0.25e-12)], rel=1e-6)
+    assert w == pytest.approx([0.0, -500.0, -1e3], rel=1e-6) and u == pytest.approx(U_P)
+    assert r == pytest.approx(np.diag([R, 2 * R]), rel=1e-6)
+    tau = R / (2 * C * Q_STAR**2)
+    path, why = liftmap.trajectory(field, [0, -0.5e-6, 0.2e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+    np.testing.assert_allclose(path["centre"][:, 1], logistic(-0.5e-6, path["t"]), atol=1e-3 * Q_STAR)
+    assert path["centre"][-1, 1:] == pytest.approx([-Q_STAR, Q_STAR / 2], rel=1e-3)
