@@ -1,4 +1,5 @@
 """Tiny real runs of both engines: physics against the duct series and against each other."""
+import csv
 import json
 import signal
 import subprocess
@@ -287,20 +288,46 @@ def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_
     assert d["u_p_m_s"] == pytest.approx(velocity, rel=0.02) and d["omega_rad_s"] == pytest.approx(spin[1], rel=0.05)
 
 
-def test_sph_lift_on_a_sphere_vanishes_on_the_centre_and_points_outward_between(tmp_path):
-    """The held body's lateral force, averaged with a block standard error: zero on the centre
-    within three standard errors, outward at 0.3 of the half-side beyond three."""
-    scene = load("lift_sphere.toml", *LIFT_SPH, "lift.positions=[0.0, 0.3]", "compare.methods=['sph']")
-    record, results = run_method(scene, "sph", tmp_path, np_ranks=2)
+def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp_path):
+    """The held body's lateral force at 0.3 of the half-side, averaged with a block standard error:
+    outward beyond three standard errors. (On the centre the mirror-symmetric lattice gives exactly
+    zero: the mesh test checks the centre.)"""
+    scene = load("lift_sphere.toml", *LIFT_SPH, "lift.positions=[0.3]", "compare.methods=['sph']")
+    record, between = run_method(scene, "sph", tmp_path, np_ranks=2)
     assert record.status == "ok"
-    centre, between = sorted(results, key=lambda r: r["position"])
-    assert abs(centre["c_l"]) <= max(3 * centre["error"], 1e-3) and centre["error"] < 1   # (mirror-exact: 0)
     assert between["c_l"] > 3 * between["error"]
-    d = summary(tmp_path / scene.cases()[1][0])["record"]["diagnostics"]
+    d = summary(tmp_path)["record"]["diagnostics"]
     assert d["averaging_time_s"] >= 2 * scene.decay_time and d["density_spread"] < 0.1
     assert abs(d["zero_torque_residual"]) < 0.1           # free rotation: no mean torque (x lift scale x a)
     assert not d["standard_error_reached"]          # 0.02 is out of reach in 40 us: it says so
-    assert "end_time reached before lift.standard_error" in summary(tmp_path / scene.cases()[1][0])["record"]["message"]
+    assert "end_time reached before lift.standard_error" in summary(tmp_path)["record"]["message"]
+
+
+def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_path):
+    """The lift-map route on the lift test's coarse mesh, three held points on the z line: the
+    sphere's resistance exceeds Stokes' 6 pi mu a and grows towards the wall, it moves along the flow
+    at Faxen's velocity and spins at half the vorticity, and the integrated trajectory from 0.15 of
+    the half-side goes outward, never back, to where the map's lift vanishes, between 0.3 and 0.6."""
+    scene = load("migration_sphere.toml", *LIFT_MESH, "foam.map_positions=[0.0, 0.3, 0.6]",
+                 "compare.methods=['foam']")
+    record, result = run_method(scene, "foam", tmp_path, 2)
+    assert record.status == "ok", record.message
+    rows = [r for r in csv.DictReader(open(tmp_path / "lift_map.csv")) if r["mesh"] == "n8"]
+    stokes = 6 * np.pi * scene["fluid.viscosity"] * scene.radius
+    resistance = [float(r["resistance_N_s_m"]) / stokes for r in rows]
+    # on the centre within 10% of the first-order wall reflections (Faxen, Brenner: 4 walls), steeply
+    # up towards the wall (lubrication)
+    a, half_z, half_y = scene.radius, 6e-6, 12e-6
+    assert resistance[0] == pytest.approx(1 + 2 * 9 / 8 * a / half_z + 2 * 9 / 16 * a / half_y, rel=0.1)
+    assert resistance[0] < resistance[1] < resistance[2] and resistance[2] > 2 * resistance[0]
+    assert float(rows[0]["u_p_m_s"]) == pytest.approx(scene.undisturbed([8e-6, 12e-6, 6e-6])[0], rel=0.02)
+    assert abs(float(rows[0]["lateral_force_N"])) < 1e-3 * scene.lift_scale
+    assert float(rows[1]["omega_y"]) == pytest.approx(scene.undisturbed([8e-6, 12e-6, 7.8e-6])[1][1], rel=0.05)
+    path = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    z = (path[:, 3] - 6e-6) / 6e-6
+    assert np.all(np.diff(z) >= 0) and 0.3 < z[-1] < 0.6
+    assert record.diagnostics["ended"] == "focused" and result["focused_by_criterion"]
+    assert abs(record.diagnostics["final_mesh_change_m"][1]) < 0.1 * 6e-6      # the two meshes' ends
 
 
 # --- a free sphere released in the duct ---------------------------------------------------------
