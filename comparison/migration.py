@@ -16,6 +16,7 @@ A scene may be a campaign: `migration.particles` ([length 2a, aspect ratio] rows
 from __future__ import annotations
 
 import csv
+import html
 import itertools
 import json
 import math
@@ -394,7 +395,7 @@ class Migration(Duct, kind="migration"):
         head = (f"<p>A free {'sphere' if a == b else f'prolate (lambda = {a / b:.3g})'} in a "
                 f"{self['channel.width'] * 1e6:g} x {self['channel.height'] * 1e6:g} um duct (periodic length "
                 f"{self['channel.length'] * 1e6:g} um), Re = {self.reynolds:.3g} (U_mean D_h / nu), U_max = "
-                f"{self.u_max:.4g} m/s. Focusing: {self._criterion()}. Status: <b>{summary['status']}</b>.</p>")
+                f"{self.u_max:.4g} m/s. Focusing: {html.escape(self._criterion())}. Status: <b>{summary['status']}</b>.</p>")
         (run_dir / "report.html").write_text(report.page(f"xcheck: {self.name}", head + body +
                                                          f"<h2>Runs</h2><table>{''.join(runs)}</table>"))
         records.write_summary(run_dir, summary)

@@ -83,10 +83,11 @@ def finished(run_dir: Path, scene, eng):
     resumable = summary.get("status") in ("interrupted", "running", None) and eng.resumes(scene, run_dir)
     if (done or resumable) and "scene" in summary:
         stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
-        # another engine's settings do not change this engine's run
+        # another engine's settings do not change this engine's run, nor a key added since at its default
         ignored = set(STUDY_SECTIONS) | {m for m in scenes.METHODS if m != eng.method}
+        newer = {k for k in set(wanted) - set(stored) if wanted[k] == scenes.SCHEMA[k].default}
         changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
-                         and k.split(".")[0] not in ignored)
+                         and k.split(".")[0] not in ignored and k not in newer)
         if changed:
             raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
