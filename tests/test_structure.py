@@ -173,6 +173,12 @@ def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_pat
     runs = list(stub.runs)
     assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "foam.cells_across=30"]) == 0
     assert stub.runs == runs
+    # a run made before a key existed (here: fluid.density taken out of its record) is read back at the default
+    stored = json.loads((out / "counter/t3/summary.json").read_text())
+    del stored["scene"]["values"]["fluid.density"]
+    (out / "counter/t3/summary.json").write_text(json.dumps(stored))
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume"]) == 0 and stub.runs == runs
+    assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "fluid.density=998"]) == 2
 
 
 def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):
