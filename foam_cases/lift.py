@@ -98,8 +98,10 @@ class Solver:
 
 def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, jacobian: np.ndarray | None, say):
     """Newton steps on (streamwise force + body force on the particle, torque components about
-    spin_axes / a), scaled by the lift scale; the state is (U_p, omega along spin_axes). Returns the
-    state, force, torque, residual and Jacobian."""
+    spin_axes / a), scaled by the lift scale; the state is (U_p, omega along spin_axes). A given
+    Jacobian (another mesh's or position's) that does not converge in MAX_NEWTON steps is replaced
+    once by a finite-difference one at the state reached. Returns the state, force, torque,
+    residual and Jacobian."""
     scale, a = scene.lift_scale, scene.radius
     a_, b_, _ = scene["particle.semi_axes"]
     weight = scene["particle.density"] if scene["particle.density"] != "auto" else scene["fluid.density"]
@@ -113,29 +115,35 @@ def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, j
 
     state = np.array(guess, float)
     r, force, moment = residual(state)
-    if jacobian is None:
-        steps = np.array([STEP * scene.u_max] + [STEP * scene.u_max / scene.short_side] * len(spin_axes))
-        columns = []
-        for i in range(len(state)):
-            probe = state.copy()
-            probe[i] += steps[i]
-            columns.append((residual(probe)[0] - r) / steps[i])
-        jacobian = np.column_stack(columns)
     tolerance = scene["lift.force_tolerance"]
-    for _ in range(MAX_NEWTON):
+    reused = jacobian is not None
+    while True:
+        if jacobian is None:
+            steps = np.array([STEP * scene.u_max] + [STEP * scene.u_max / scene.short_side] * len(spin_axes))
+            columns = []
+            for i in range(len(state)):
+                probe = state.copy()
+                probe[i] += steps[i]
+                columns.append((residual(probe)[0] - r) / steps[i])
+            jacobian = np.column_stack(columns)
+        for _ in range(MAX_NEWTON):
+            if np.max(np.abs(r)) <= tolerance:
+                return state, force, moment, r, jacobian
+            step = -np.linalg.solve(jacobian, r)
+            state = state + step
+            r_new, force, moment = residual(state)
+            jacobian = jacobian + np.outer(r_new - r - jacobian @ step, step) / (step @ step)     # Broyden
+            r = r_new
+            say(f"foam:   U_p = {state[0]:.6g} m/s, omega = {', '.join(f'{w:.6g}' for w in state[1:])} rad/s: "
+                f"residuals {', '.join(f'{v:+.2e}' for v in r)} (x lift scale)")
         if np.max(np.abs(r)) <= tolerance:
             return state, force, moment, r, jacobian
-        step = -np.linalg.solve(jacobian, r)
-        state = state + step
-        r_new, force, moment = residual(state)
-        jacobian = jacobian + np.outer(r_new - r - jacobian @ step, step) / (step @ step)     # Broyden
-        r = r_new
-        say(f"foam:   U_p = {state[0]:.6g} m/s, omega = {', '.join(f'{w:.6g}' for w in state[1:])} rad/s: "
-            f"residuals {', '.join(f'{v:+.2e}' for v in r)} (x lift scale)")
-    if np.max(np.abs(r)) > tolerance:
-        raise Failed(f"streamwise force and torque not below lift.force_tolerance = {tolerance:g} after "
-                     f"{MAX_NEWTON} Newton steps (residuals {', '.join(f'{v:+.2e}' for v in r)})")
-    return state, force, moment, r, jacobian
+        if not reused:
+            raise Failed(f"streamwise force and torque not below lift.force_tolerance = {tolerance:g} after "
+                         f"{MAX_NEWTON} Newton steps (residuals {', '.join(f'{v:+.2e}' for v in r)})")
+        # a Jacobian from another mesh or position can be too far off near a wall: once more, a fresh one
+        say("foam:   the Jacobian it started from did not converge: a finite-difference one here")
+        jacobian, reused = None, False
 
 
 def hold(scene, case_dir: Path, across: int, centre, spin_axes: list[int], np_ranks: int,

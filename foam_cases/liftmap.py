@@ -183,22 +183,23 @@ def trajectory(field: LiftMap, start, t_end: float, dt: float, focused, axis) ->
 def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, found: dict, say) -> list[dict]:
     """Each map point held on a mesh of `across` background cells: its free motion and lateral
     resistance. `found` carries each point's last (state, Jacobian): a point of the coarse mesh
-    starts from the undisturbed motion and the previous point's Jacobian, one of the fine mesh from
-    the coarse mesh's solution there."""
-    rows, step = [], MOBILITY_STEP * scene.u_max
+    starts from the undisturbed motion less the previous point's lag and from its Jacobian, one of
+    the fine mesh from the coarse mesh's solution there."""
+    rows, step, lag = [], MOBILITY_STEP * scene.u_max, 0.0
     mid = np.array(scene.sizes) / 2
     for n, centre in enumerate(points(scene, where)):
+        velocity, spin = scene.undisturbed(centre)
+        undisturbed = np.array([velocity, *spin[where["spin_axes"]]])
         if n in found:
             guess, jacobian = found[n]
-        else:
-            velocity, spin = scene.undisturbed(centre)
-            guess, jacobian = np.array([velocity, *spin[where["spin_axes"]]]), found.get(n - 1, (None, None))[1]
+        else:               # the undisturbed motion less the previous point's lag behind it
+            guess, jacobian = undisturbed + lag, found.get(n - 1, (None, None))[1]
         label = "-".join(f"{'xyz'[a]}{(centre[a] - mid[a]) / mid[a]:+.3f}" for a in where["axes"])
         say(f"foam: map point {n + 1}/{len(points(scene, where))} ({label}), {across} cells across")
         result, solve = lift.hold(scene, run_dir / f"n{across}" / label, across, centre, where["spin_axes"],
                                   np_ranks, guess, jacobian, say)
         state = result.pop("state")
-        found[n] = (state, result.pop("jacobian"))
+        found[n], lag = (state, result.pop("jacobian")), state - undisturbed
         lateral = result["force_N"][where["axes"]]
         resistance = np.empty((len(where["axes"]), len(where["axes"])))
         for j, a in enumerate(where["axes"]):

@@ -76,6 +76,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
         kept = col["Time"] >= transient
         stats = statistics.block_average(col[column][kept])
         force = np.array([np.mean(col[f"f_body[1][{k}]"][kept]) for k in (7, 8, 9)]) / units.FORCE
+        decay = scene.decay_time * units.TIME
         reached = "averaged" in parsed.markers
         record.message = "" if reached else "end_time reached before lift.standard_error"
         record_body(scene, lay, record, parsed.body)
@@ -87,6 +88,11 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
             "body_velocity_m_s": float(np.mean(col["f_body[1][4]"][kept])) / units.VELOCITY,
             "body_spin_rad_s": [float(np.mean(col[f"f_body[1][{k}]"][kept])) * units.TIME for k in (14, 15, 16)],
             "undisturbed_velocity_m_s": scene.undisturbed(scene["particle.center"])[0],
+            # the fluid's mean velocity over the first and the last decay time, against the series' (no particle)
+            "fluid_mean_velocity_m_s": [float(np.mean(col["c_fluid_vx"][window])) / units.VELOCITY
+                                        for window in (col["Time"] <= col["Time"][0] + decay,
+                                                       col["Time"] >= col["Time"][-1] - decay)],
+            "series_mean_velocity_m_s": scene.u_mean,
             # the body is free along x and in rotation: what is left of its mean force and torque
             "zero_drag_residual": float(np.mean(col["f_body[1][7]"][kept])) / (scene.lift_scale * units.FORCE),
             "zero_torque_residual": float(np.mean(col[f"f_body[1][{17 + scene.spin_axis}]"][kept]))

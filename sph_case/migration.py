@@ -76,7 +76,9 @@ def _series(parsed: LogParser, lay: Layout, rho0: float, before_step: float = ma
             "force": np.column_stack([col[f"f_body[1][{k}]"] for k in (7, 8, 9)]) / units.FORCE,
             "quaternion": q, "axis": orientation.major_axis(q, parsed.body[1:]) if len(q) else np.zeros((0, 3)),
             "omega": np.column_stack([col[f"f_body[1][{k}]"] for k in (14, 15, 16)]) * units.TIME,
-            "density_spread": (col["c_rho_max"] - col["c_rho_min"]) / rho0}
+            "density_spread": (col["c_rho_max"] - col["c_rho_min"]) / rho0,
+            # (a log written before the column existed has none)
+            "fluid_velocity": col.get("c_fluid_vx", np.full(len(col["Time"]), np.nan)) / units.VELOCITY}
 
 
 def _joined(parts: list[dict]) -> dict:
@@ -163,6 +165,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
             "resumed_from_step": step0, "parts": len(earlier) + 1, "samples": len(raw["t"]),
             "simulated_time_s": float(raw["t"][-1]), "density_spread_final": float(raw["density_spread"][-1]),
             "density_spread": float(raw["density_spread"].max()), "touched_wall_at_s": state["touched"],
+            "fluid_mean_velocity_m_s": [float(raw["fluid_velocity"][0]), float(raw["fluid_velocity"][-1])],
+            "series_mean_velocity_m_s": scene.u_mean,
             "checkpoint_every_steps": plan["restart_every"],
             "checkpoints": [p.name for _, p in checkpoints(run_dir)]})
         if state["touched"] is not None:
