@@ -188,9 +188,13 @@ class Foam(Engine, method="foam"):
                 "meshes": f"{lift.coarse_cells(scene)} and {scene['foam.cells_across']} cells across",
                 "held_solves_about": 2 * n * (3 + len(where["axes"]))}
 
-    def run(self, scene, run_dir, np_ranks=1, say=print):
-        runner = {"field": run_field, "rotation": quasistatic.run_rotation, "force": lift.run_lift,
-                  "trajectory": liftmap.run_trajectory}[scene.observable]
+    def resumes(self, scene, run_dir):
+        return scene.observable == "trajectory" and liftmap.resumes(run_dir)
+
+    def run(self, scene, run_dir, np_ranks=1, say=print, resume=False):
+        if scene.observable == "trajectory":
+            return liftmap.run_trajectory(scene, run_dir, np_ranks, say, resume)
+        runner = {"field": run_field, "rotation": quasistatic.run_rotation, "force": lift.run_lift}[scene.observable]
         return runner(scene, run_dir, np_ranks, say)
 
     def bench_levels(self, scene):

@@ -20,6 +20,7 @@ COARSE x the background cells (as lift.py): the coarse map's trajectory gives th
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from foam_cases import lift
 
 MOBILITY_STEP = 0.01                # the lateral velocity of the resistance solves, x U_max
 FOCUS_CHECKS = 200                  # the focusing criterion is tried at about this many sample counts
+POINT_FILE = "point.json"           # a map point's result in its case folder (what --resume reads back)
 
 
 # --- the map's geometry (fractions -> points, symmetry) --------------------------------------------
@@ -160,6 +162,7 @@ def trajectory(field: LiftMap, start, t_end: float, dt: float, focused, axis) ->
     leaves.terminal = True
 
     times = np.arange(0.0, t_end + 0.5 * dt, dt)
+    times = times[times <= t_end]
     solution = solve_ivp(rate, (0.0, t_end), [start[0], *start[axes]], t_eval=times, events=leaves,
                          rtol=1e-8, atol=1e-6 * float(np.max(field.reach)), max_step=100 * dt)
     t, states = solution.t, solution.y.T
@@ -180,11 +183,13 @@ def trajectory(field: LiftMap, start, t_end: float, dt: float, focused, axis) ->
 
 
 # --- the mesh runs --------------------------------------------------------------------------------
-def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, found: dict, say) -> list[dict]:
+def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, found: dict, say,
+              resume: bool = False) -> list[dict]:
     """Each map point held on a mesh of `across` background cells: its free motion and lateral
     resistance. `found` carries each point's last (state, Jacobian): a point of the coarse mesh
     starts from the undisturbed motion less the previous point's lag and from its Jacobian, one of
-    the fine mesh from the coarse mesh's solution there."""
+    the fine mesh from the coarse mesh's solution there. Each point's result is kept in its case
+    folder (point.json); with `resume`, a point that has one is read back, not solved again."""
     rows, step, lag = [], MOBILITY_STEP * scene.u_max, 0.0
     mid = np.array(scene.sizes) / 2
     for n, centre in enumerate(points(scene, where)):
@@ -195,6 +200,14 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
         else:               # the undisturbed motion less the previous point's lag behind it
             guess, jacobian = undisturbed + lag, found.get(n - 1, (None, None))[1]
         label = "-".join(f"{'xyz'[a]}{(centre[a] - mid[a]) / mid[a]:+.3f}" for a in where["axes"])
+        kept = run_dir / f"n{across}" / label / POINT_FILE
+        if resume and kept.exists():
+            row = json.loads(kept.read_text())
+            found[n] = (np.array(row.pop("state")), np.array(row.pop("jacobian")))
+            lag = found[n][0] - undisturbed
+            rows.append(row)
+            say(f"foam: map point {n + 1} ({label}), {across} cells across: read back from {kept}")
+            continue
         say(f"foam: map point {n + 1}/{len(points(scene, where))} ({label}), {across} cells across")
         result, solve = lift.hold(scene, run_dir / f"n{across}" / label, across, centre, where["spin_axes"],
                                   np_ranks, guess, jacobian, say)
@@ -213,6 +226,7 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
                      "resistance_N_s_m": resistance.tolist(), "u_p_m_s": float(state[0]),
                      "omega_rad_s": result["omega_rad_s"].tolist(), "residual": result["residual"].tolist(),
                      "solves": solve.solves, "cells": result["cells"]})
+        kept.write_text(json.dumps({**rows[-1], "state": state.tolist(), "jacobian": found[n][1].tolist()}))
         say(f"foam:   lateral force {', '.join(f'{f * 1e9:+.5f}' for f in lateral)} nN, resistance "
             f"{np.diag(resistance)[0] / (6 * np.pi * scene['fluid.viscosity'] * scene.radius):.4f} x 6 pi mu a, "
             f"{solve.solves} solves")
@@ -238,7 +252,12 @@ def write_table(path: Path, maps: dict[str, list[dict]]) -> None:
                                  *r["omega_rad_s"], r["solves"]])
 
 
-def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
+def resumes(run_dir: Path) -> bool:
+    """A killed map run continues from the points it finished."""
+    return any(Path(run_dir).glob(f"n*/*/{POINT_FILE}"))
+
+
+def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False):
     """The map on two meshes and the trajectory each gives; (RunRecord, the fine mesh's trajectory)."""
     record = RunRecord(method="foam", ranks=np_ranks)
     where = layout(scene)
@@ -248,7 +267,7 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
     raw, found, maps, ends = None, {}, {}, {}
     with outcome(record):
         for across in (lift.coarse_cells(scene), scene["foam.cells_across"]):
-            maps[f"n{across}"] = solve_map(scene, run_dir, across, where, np_ranks, found, say)
+            maps[f"n{across}"] = solve_map(scene, run_dir, across, where, np_ranks, found, say, resume)
         write_table(run_dir / "lift_map.csv", maps)
         record.files["lift_map"] = "lift_map.csv"
 

@@ -280,8 +280,8 @@ def test_lift_map_trajectory_along_a_line_follows_the_exact_one_and_mirrors_the_
     assert field.at([1e-6])[0][0] == pytest.approx(cubic_force(1e-6), rel=1e-9)        # the mirror
     assert field.at([1e-6])[3][1] == pytest.approx(-1e4, rel=1e-9)                      # the spin odd
     tau = R / (2 * C * Q_STAR**2)
-    for q0 in (0.5e-6, -0.5e-6):
-        path, why = liftmap.trajectory(field, [1e-5, 0.0, q0], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+    for q0 in (0.5e-6, -0.5e-6):        # (an end time that is no whole number of samples)
+        path, why = liftmap.trajectory(field, [1e-5, 0.0, q0], 12.01 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
         assert why == "run.end_time"
         np.testing.assert_allclose(path["centre"][:, 2], logistic(q0, path["t"]), atol=1e-4 * Q_STAR)
         np.testing.assert_allclose(path["centre"][:, 0], 1e-5 + U_P * path["t"], rtol=1e-9)
@@ -312,3 +312,23 @@ def test_lift_map_over_a_quadrant_mirrors_by_parity_and_integrates_both_directio
     path, why = liftmap.trajectory(field, [0, -0.5e-6, 0.2e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
     np.testing.assert_allclose(path["centre"][:, 1], logistic(-0.5e-6, path["t"]), atol=1e-3 * Q_STAR)
     assert path["centre"][-1, 1:] == pytest.approx([-Q_STAR, Q_STAR / 2], rel=1e-3)
+
+
+def test_lift_map_resume_reads_back_the_points_a_killed_run_finished(tmp_path):
+    """Each held point keeps its result in its case folder; --resume reads those back instead of
+    meshing and solving them again (here every point: nothing runs)."""
+    from foam_cases import liftmap
+    scene = load("migration_sphere.toml", "foam.map_positions=[0.0, 0.3, 0.6]")
+    where = liftmap.layout(scene)
+    assert where["line"] == 2 and where["spin_axes"] == [1]
+    for k, centre in enumerate(liftmap.points(scene, where)):
+        folder = tmp_path / "n16" / f"z{(centre[2] - 6e-6) / 6e-6:+.3f}"
+        folder.mkdir(parents=True)
+        (folder / liftmap.POINT_FILE).write_text(json.dumps({
+            "point": folder.name, "centre_m": centre.tolist(), "lateral_force_N": [k * 1e-10],
+            "resistance_N_s_m": [[6e-8]], "u_p_m_s": 1.0, "omega_rad_s": [0.0, -1e4 * k, 0.0], "residual": [0, 0],
+            "solves": 4, "cells": 100, "state": [1.0, -1e4 * k], "jacobian": [[1.0, 0.0], [0.0, 1.0]]}))
+    assert liftmap.resumes(tmp_path)
+    found = {}
+    rows = liftmap.solve_map(scene, tmp_path, 16, where, 1, found, lambda line: None, resume=True)
+    assert [r["lateral_force_N"][0] for r in rows] == pytest.approx([0.0, 1e-10, 2e-10]) and sorted(found) == [0, 1, 2]
