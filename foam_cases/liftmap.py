@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +210,7 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
             say(f"foam: map point {n + 1} ({label}), {across} cells across: read back from {kept}")
             continue
         say(f"foam: map point {n + 1}/{len(points(scene, where))} ({label}), {across} cells across")
+        start = time.perf_counter()
         result, solve = lift.hold(scene, run_dir / f"n{across}" / label, across, centre, where["spin_axes"],
                                   np_ranks, guess, jacobian, say)
         state = result.pop("state")
@@ -225,7 +227,7 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
         rows.append({"point": label, "centre_m": centre.tolist(), "lateral_force_N": lateral.tolist(),
                      "resistance_N_s_m": resistance.tolist(), "u_p_m_s": float(state[0]),
                      "omega_rad_s": result["omega_rad_s"].tolist(), "residual": result["residual"].tolist(),
-                     "solves": solve.solves, "cells": result["cells"]})
+                     "solves": solve.solves, "cells": result["cells"], "wall_time_s": time.perf_counter() - start})
         kept.write_text(json.dumps({**rows[-1], "state": state.tolist(), "jacobian": found[n][1].tolist()}))
         say(f"foam:   lateral force {', '.join(f'{f * 1e9:+.5f}' for f in lateral)} nN, resistance "
             f"{np.diag(resistance)[0] / (6 * np.pi * scene['fluid.viscosity'] * scene.radius):.4f} x 6 pi mu a, "
@@ -289,7 +291,10 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: b
         record.diagnostics.update({"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant",
                                    "map_positions": scene["foam.map_positions"], "ends": ends,
                                    "ended": fine["ended"], "final_mesh_change_m": shift.tolist(),
-                                   "mobility_step_m_s": MOBILITY_STEP * scene.u_max})
+                                   "mobility_step_m_s": MOBILITY_STEP * scene.u_max,
+                                   # the points' own wall times, those of earlier attempts a resume read back too
+                                   "map_wall_time_s": sum(r.get("wall_time_s", 0.0) for rows in maps.values()
+                                                          for r in rows)})
         if fine["ended"] == "left the map":
             record.message = ("the particle left the map (foam.map_positions) before focusing; its trajectory "
                               "ends there")
