@@ -223,13 +223,12 @@ class Migration(Duct, kind="migration"):
         half = self.sizes[axis] / 2
         p, c_l, err = (np.asarray(curve[k], float) for k in ("position", "c_l", "error"))
         a = self.radius
-        scale = self["fluid.density"] * self.u_max**2 * a**4 / self.short_side**2
         across = self.sizes[3 - axis] / 2           # the other two walls, which the particle moves along
         correction = (1 + 9 / 8 * a / (half * (1 + p)) + 9 / 8 * a / (half * (1 - p)) + 2 * 9 / 16 * a / across)
-        drag = 6 * math.pi * self["fluid.viscosity"] * a * correction
+        drag = 6 * math.pi * self["fluid.viscosity"] * a * correction / self.lift_scale    # per unit C_L
         outward = np.where(p < 0, -1.0, 1.0)           # C_L is stored along +axis; away from the centre here
-        return {"line": line, "method": method, "position": p, "velocity": outward * c_l * scale / drag,
-                "velocity_error": err * scale / drag, "half_side": half}
+        return {"line": line, "method": method, "position": p, "velocity": outward * c_l / drag,
+                "velocity_error": err / drag, "half_side": half}
 
     def lift_line_check(self, t, centre) -> list[dict]:
         """The migration's mean lateral velocity away from the centre over its first passage through

@@ -142,7 +142,7 @@ class Foam(Engine, method="foam"):
         if scene.observable == "field" and min(cells(scene)) < MIN_ACROSS:
             raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
         if scene.observable == "force":
-            coarse = scene.short_side / lift.coarse_cells(scene) / 2 ** scene["foam.surface_level"]
+            coarse = lift.coarse_surface_cell(scene)
             errors = scene.refuse_closer_than(2 * coarse, "two surface cells of the coarser mesh")
             if errors:
                 raise SceneError(errors)
@@ -168,7 +168,7 @@ class Foam(Engine, method="foam"):
             raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: the release lies at "
                               f"{offset.max():.3g} of the half-side, outside the map, allowed: a last position "
                               f">= {offset.max():.3g}"])
-        coarse = scene.short_side / lift.coarse_cells(scene) / 2 ** scene["foam.surface_level"]
+        coarse = lift.coarse_surface_cell(scene)
         for centre in liftmap.points(scene, where):
             gap = min(scene.wall_gaps(scene["particle.semi_axes"], centre))
             if gap < 2 * coarse:

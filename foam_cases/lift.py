@@ -41,6 +41,11 @@ def coarse_cells(scene) -> int:
     return round(COARSE * scene["foam.cells_across"])
 
 
+def coarse_surface_cell(scene) -> float:
+    """The coarser mesh's cell at the particle's surface [m]: the wall gap a held particle needs is two."""
+    return scene.short_side / coarse_cells(scene) / 2 ** scene["foam.surface_level"]
+
+
 def write_case(scene, case_dir: Path, across: int, np_ranks: int, centre) -> None:
     """The duct with `across` background cells across its short side and the particle at `centre`,
     restarting each solve from the last, and the scene's body force."""

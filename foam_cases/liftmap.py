@@ -56,8 +56,7 @@ def layout(scene) -> dict:
 
 def points(scene, where: dict) -> list[np.ndarray]:
     """The map's held centres [m], the release's side of the centre, in map order."""
-    mid = np.array(scene.sizes) / 2
-    half = np.array(scene.sizes) / 2
+    mid = half = np.array(scene.sizes) / 2           # the section's centre, and its half-sides
     fractions = scene["foam.map_positions"]
     if where["line"] is not None:
         grid = [(f,) for f in fractions]
@@ -193,7 +192,8 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
     folder (point.json); with `resume`, a point that has one is read back, not solved again."""
     rows, step, lag = [], MOBILITY_STEP * scene.u_max, 0.0
     mid = np.array(scene.sizes) / 2
-    for n, centre in enumerate(points(scene, where)):
+    held = points(scene, where)
+    for n, centre in enumerate(held):
         velocity, spin = scene.undisturbed(centre)
         undisturbed = np.array([velocity, *spin[where["spin_axes"]]])
         if n in found:
@@ -209,7 +209,7 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
             rows.append(row)
             say(f"foam: map point {n + 1} ({label}), {across} cells across: read back from {kept}")
             continue
-        say(f"foam: map point {n + 1}/{len(points(scene, where))} ({label}), {across} cells across")
+        say(f"foam: map point {n + 1}/{len(held)} ({label}), {across} cells across")
         start = time.perf_counter()
         result, solve = lift.hold(scene, run_dir / f"n{across}" / label, across, centre, where["spin_axes"],
                                   np_ranks, guess, jacobian, say)
