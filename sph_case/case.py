@@ -22,7 +22,7 @@ from core.record import Failed
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
 from sph_case import field, lift, migration, rotation, walls
 from sph_case.deck import NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, dt, dt_limit, h, layout, periodic_length, spacing
-from sph_case.lammps import lammps_command
+from sph_case.lammps import deck_command
 
 # atom-steps per second per core, for --plan: scenes/migration_sphere.toml (54 560 atoms) on 2 ranks of the
 # 2-core machine measured 0.50 M atom-steps/s (docs/migration.md; an earlier session's machine, 1.7 M)
@@ -46,9 +46,8 @@ def throughput(scene, run_dir: Path, np_ranks: int = 1, steps: int = 500) -> dic
     neighbour list's pairs that fall inside the kernel (the rest is the skin's cost)."""
     deck, lay, _ = OBSERVABLES[scene.observable].write_deck(scene, run_dir)
     deck.write_text(deck.read_text() + PROBE)
-    overrides = ["-var", "check_every", str(steps), "-var", "max_chunks", "1", "-var", "sample_steps", "0"]
-    rc = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite", *overrides],
-                     run_dir, "screen.txt")
+    overrides = ("-var", "check_every", str(steps), "-var", "max_chunks", "1", "-var", "sample_steps", "0")
+    rc = process.run(deck_command(deck, np_ranks, overrides), run_dir, "screen.txt")
     text = (run_dir / "log.lammps").read_text(errors="replace")
     if rc != 0 or not INSIDE.search(text):
         raise Failed(f"throughput probe of {scene.name} failed (see {run_dir / 'log.lammps'})")
@@ -86,6 +85,12 @@ class Sph(Engine, method="sph"):
                               "are computed (Morris' viscous term then vanishes on each body particle in a rigid "
                               "rotation); excluded: left out (the pressure forces cancel inside a rigid body)",
                               choices=("interacting", "excluded")),
+        "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
+                                  "shepard: each fluid particle's density replaced by its Shepard kernel average "
+                                  "every sph.filter_every steps (sph_case/shepard.py); shepard_all: the wall and body "
+                                  "particles' too", choices=("none", "shepard", "shepard_all")),
+        "sph.filter_every": key("int", 20, "steps between two Shepard re-initialisations (sph.density_filter)",
+                                (lambda v: v >= 1, ">= 1")),
         "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                    "particle, else 3 h, enough for x-invariant flow)", positive),
         "bench.sph_refinements": key("vector", [1.5, 1.0, 0.75], "bench: SPH spacing and h scaled by these "

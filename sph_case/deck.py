@@ -167,12 +167,17 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "skin": f"{NEIGHBOUR_SKIN * h(scene) * units.LENGTH:.10g}",
         "dt": f"{dt(scene) * units.TIME:.10g}",
         "max_spread": f"{BLOWUP_DENSITY_SPREAD:g}",
+        "density_filter": scene["sph.density_filter"],
+        "filter_every": str(scene["sph.filter_every"]),
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
              f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls); viscosity "
              f"{scene['fluid.viscosity']:g} Pa s / {scene['fluid.viscosity'] / deck_viscosity(scene):.4f} "
              f"({scene['sph.viscosity_treatment']})"]
+    if scene["sph.density_filter"] != "none":
+        lines.append(f"# density re-initialised every {scene['sph.filter_every']} steps ({scene['sph.density_filter']}): "
+                     "run it with mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.shepard <this deck>")
     lines += [f"variable        {k} index {v}" for k, v in values.items()]
     return "\n".join(lines) + "\n\n"
 

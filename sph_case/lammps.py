@@ -24,6 +24,8 @@ CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
 HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
 BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
 WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
+SHEPARD = re.compile(r"^XCHECK shepard calls (\d+) seconds (\S+) of (\S+)")
+FILTERED = re.compile(r"^variable\s+density_filter\s+index\s+shepard(_all)?\s*$", re.M)
 
 
 class LogParser:
@@ -38,6 +40,7 @@ class LogParser:
         self.rows: list[list[float]] = []
         self.checks: list[tuple] = []
         self.body = None
+        self.filter: dict = {}
         self.errors: list[str] = []
         self.markers: set[str] = set()
         self.halted = 0
@@ -60,6 +63,9 @@ class LogParser:
                     self.checks.append(tuple(float(v) for v in m.groups()))
                 elif m := BODY.match(line):
                     self.body = tuple(float(v) for v in m.groups())
+                elif m := SHEPARD.match(line):
+                    self.filter = {"density_filter_calls": int(m[1]), "density_filter_seconds": float(m[2]),
+                                   "density_filter_share": float(m[2]) / max(float(m[3]), 1e-9)}
                 else:
                     self.markers.add(line.split()[1])
             elif line.startswith("ERROR"):
@@ -95,6 +101,7 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
             "density_spread": float(np.max(rho_max - rho_min) / rho_max[0]),
             "lost_atoms": int(col["Atoms"][0] - col["Atoms"][-1])})
     record.diagnostics["lammps_wall_time_s"] = parsed.wall_time
+    record.diagnostics.update(parsed.filter)
     nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
     if parsed.halted or parsed.lost or nan:
         symptoms = []
@@ -116,10 +123,26 @@ def lammps_command(np_ranks: int) -> list[str]:
     lmp = str(bindir / "lmp") if (bindir / "lmp").exists() else shutil.which("lmp")
     if lmp is None:
         raise FileNotFoundError("lmp not found: install the PyPI lammps wheel (make setup)")
+    return _on_ranks(np_ranks, [lmp])
+
+
+def _on_ranks(np_ranks: int, command: list[str]) -> list[str]:
     if np_ranks == 1:
-        return [lmp]
+        return command
+    bindir = Path(sys.executable).parent
     mpirun = str(bindir / "mpirun") if (bindir / "mpirun").exists() else "mpirun"
-    return [mpirun, "-np", str(np_ranks), lmp]
+    return [mpirun, "-np", str(np_ranks), *command]
+
+
+def deck_command(deck: Path, np_ranks: int, overrides: tuple[str, ...] = ()) -> list[str]:
+    """The command that runs `deck` in its folder (with LAMMPS command-line `overrides`, e.g. -var):
+    `lmp`, or the Shepard driver for a deck that declares the density filter (plain `lmp` would
+    stop on its unset callback)."""
+    if FILTERED.search(deck.read_text()):
+        # one thread per rank: numpy's thread pool left to its default slows the ranks by 15% (measured)
+        return _on_ranks(np_ranks, ["env", "OMP_NUM_THREADS=1", "OPENBLAS_NUM_THREADS=1", sys.executable, "-m", "mpi4py",
+                                    "-m", "sph_case.shepard", deck.name, *overrides])
+    return lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite", *overrides]
 
 
 def new_record(scene, lay: Layout, plan: dict, np_ranks: int, deck_name: str) -> RunRecord:
@@ -148,8 +171,8 @@ def execute(run_dir: Path, deck: Path, record: RunRecord, np_ranks: int, watch, 
             watch(parsed.feed(lines))
 
     try:
-        returncode = process.run(lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite"],
-                                 run_dir, "screen.txt", watch=feed, watch_log="log.lammps")
+        returncode = process.run(deck_command(deck, np_ranks), run_dir, "screen.txt", watch=feed,
+                                 watch_log="log.lammps")
     finally:
         if stop is not None:
             stop.unlink(missing_ok=True)
