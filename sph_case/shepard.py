@@ -41,12 +41,10 @@ def lucy(q: np.ndarray) -> np.ndarray:
 
 def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float) -> np.ndarray:
     """Shepard densities of the particles `targets` (indices into x) from all particles x with
-    densities rho, equal masses, kernel cutoff h. The self term is included."""
+    densities rho, equal masses, kernel cutoff h (the pairs include each target with itself)."""
     pairs = cKDTree(x[targets]).sparse_distance_matrix(cKDTree(x), h, output_type="coo_matrix")
     w = lucy(pairs.data / h)
-    num = np.bincount(pairs.row, w, len(targets)) + 1.0
-    den = np.bincount(pairs.row, w / rho[pairs.col], len(targets)) + 1.0 / rho[targets]
-    return num / den
+    return np.bincount(pairs.row, w, len(targets)) / np.bincount(pairs.row, w / rho[pairs.col], len(targets))
 
 
 def split_deck(text: str) -> tuple[str, str]:

@@ -209,7 +209,7 @@ def test_sph_sphere_spins_at_half_the_shear_rate_with_its_own_pairs(tmp_path, pa
 
 def test_shepard_filter_holds_the_density_and_keeps_the_sphere_spinning_at_half_the_shear_rate(tmp_path):
     """sph.density_filter = shepard (the lammps module drives the deck, sph_case/shepard.py): over
-    the same 20 us the sphere test above spreads the fluid density by 0.68% unfiltered, 0.27%
+    the same 20 us the sphere test above spreads the fluid density by 0.68% unfiltered, 0.25%
     filtered (measured); the spin stays at half the shear rate."""
     scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
                  "run.end_time=2e-5", "sph.body_pairs=interacting", "sph.density_filter=shepard")

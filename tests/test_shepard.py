@@ -1,6 +1,7 @@
 """The Shepard density re-initialisation (sph_case/shepard.py) on lattices with a known answer,
 and the command a filtered deck is run with."""
 import numpy as np
+import pytest
 
 from sph_case import lammps as sph
 from sph_case.shepard import shepard, split_deck
@@ -36,6 +37,14 @@ def test_particle_scale_noise_is_removed_and_a_smooth_field_kept():
     amplitude = np.polyfit(np.sin(2 * np.pi * x[inside, 0] / (16 * DX)), filtered, 1)[0]
     assert 0.9 * 0.02 < amplitude < 0.02
     assert abs(np.mean(filtered) - np.mean(noisy[inside])) < 1e-3
+
+
+def test_each_particle_counts_once_itself_included():
+    x = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    rho = np.array([1.0, 2.0, 1.5])
+    w = (1 + 3 / 3) * (1 - 1 / 3) ** 3          # the neighbour's weight at q = 1/3, relative to the self term
+    expected = (1 + w) / (1 / 1.0 + w / 2.0)
+    assert shepard(x, rho, np.array([0, 2]), H) == pytest.approx([expected, 1.5], rel=1e-12)
 
 
 def test_the_deck_is_split_at_its_first_run_and_a_filtered_deck_runs_under_the_driver(tmp_path):
