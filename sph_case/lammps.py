@@ -1,6 +1,7 @@
 """Running `lmp` from the PyPI wheel on a deck, and reading its log as it is written.
 
-`execute` runs a deck in its run folder and feeds each new log line to a `LogParser` and to the
+`execute` runs a deck in its run folder (with `lmp`, or through `sph_case.shepard` where the deck
+declares the density filter: `deck_command`) and feeds each new log line to a `LogParser` and to the
 caller's watcher (which may write the deck's stop file); `classify` turns the log into the
 record's diagnostics and status (a blow-up is Unstable, a failed command Failed).
 """
