@@ -87,9 +87,14 @@ class Sph(Engine, method="sph"):
                               choices=("interacting", "excluded")),
         "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
                                   "shepard: each fluid particle's density replaced by its Shepard kernel average "
-                                  "every sph.filter_every steps (sph_case/shepard.py); shepard_all: the wall and body "
-                                  "particles' too", choices=("none", "shepard", "shepard_all")),
-        "sph.filter_every": key("int", 20, "steps between two Shepard re-initialisations (sph.density_filter)",
+                                  "every sph.filter_every steps (sph_case/regularise.py); shepard_all: the wall and "
+                                  "body particles' too", choices=("none", "shepard", "shepard_all")),
+        "sph.particle_shift": key("str", "none", "none: fluid particles move with their velocity only; fickian: each "
+                                  "also moved down the gradient of the kernel concentration every sph.filter_every "
+                                  "steps (sph_case/regularise.py)", choices=("none", "fickian")),
+        "sph.shift_coefficient": key("float", 0.04, "the particle shift's diffusion coefficient per call, x h^2 "
+                                     "(sph.particle_shift)", (lambda v: 0 < v <= 0.2, "in (0, 0.2]")),
+        "sph.filter_every": key("int", 20, "steps between two calls of the density filter and the particle shift",
                                 (lambda v: v >= 1, ">= 1")),
         "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                    "particle, else 3 h, enough for x-invariant flow)", positive),

@@ -155,6 +155,11 @@ def particle_mass(scene, lay: Layout) -> float:
     return scene["fluid.density"] * units.DENSITY * lay.x.spacing * lay.y.spacing * lay.z.spacing
 
 
+def regularised(scene) -> bool:
+    """Whether the deck calls sph_case/regularise.py (a density filter or a particle shift)."""
+    return scene["sph.density_filter"] != "none" or scene["sph.particle_shift"] != "none"
+
+
 def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
     values = dict(lay.deck_variables())
     values.update(extra)
@@ -167,7 +172,10 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "skin": f"{NEIGHBOUR_SKIN * h(scene) * units.LENGTH:.10g}",
         "dt": f"{dt(scene) * units.TIME:.10g}",
         "max_spread": f"{BLOWUP_DENSITY_SPREAD:g}",
+        "regularise": "yes" if regularised(scene) else "no",
         "density_filter": scene["sph.density_filter"],
+        "particle_shift": scene["sph.particle_shift"],
+        "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
     })
     values.update({k: str(v) for k, v in steps.items()})
@@ -175,9 +183,10 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
              f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls); viscosity "
              f"{scene['fluid.viscosity']:g} Pa s / {scene['fluid.viscosity'] / deck_viscosity(scene):.4f} "
              f"({scene['sph.viscosity_treatment']})"]
-    if scene["sph.density_filter"] != "none":
-        lines.append(f"# density re-initialised every {scene['sph.filter_every']} steps ({scene['sph.density_filter']}): "
-                     "run it with mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.shepard <this deck>")
+    if regularised(scene):
+        lines.append(f"# every {scene['sph.filter_every']} steps density filter {scene['sph.density_filter']}, particle "
+                     f"shift {scene['sph.particle_shift']}: run it with mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py "
+                     "-m sph_case.regularise <this deck>")
     lines += [f"variable        {k} index {v}" for k, v in values.items()]
     return "\n".join(lines) + "\n\n"
 

@@ -1,9 +1,9 @@
 """Running `lmp` from the PyPI wheel on a deck, and reading its log as it is written.
 
-`execute` runs a deck in its run folder (with `lmp`, or through `sph_case.shepard` where the deck
-declares the density filter: `deck_command`) and feeds each new log line to a `LogParser` and to the
-caller's watcher (which may write the deck's stop file); `classify` turns the log into the
-record's diagnostics and status (a blow-up is Unstable, a failed command Failed).
+`execute` runs a deck in its run folder (with `lmp`, or through `sph_case.regularise` where the
+deck declares a density filter or particle shift: `deck_command`) and feeds each new log line to a
+`LogParser` and to the caller's watcher (which may write the deck's stop file); `classify` turns the
+log into the record's diagnostics and status (a blow-up is Unstable, a failed command Failed).
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
 HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
 BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
 WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
-SHEPARD = re.compile(r"^XCHECK shepard calls (\d+) seconds (\S+) of (\S+)")
-FILTERED = re.compile(r"^variable\s+density_filter\s+index\s+shepard(_all)?\s*$", re.M)
+REGULARISE = re.compile(r"^XCHECK regularise calls (\d+) seconds (\S+) of (\S+)")
+REGULARISED = re.compile(r"^variable\s+regularise\s+index\s+yes\s*$", re.M)
 
 
 class LogParser:
@@ -41,7 +41,7 @@ class LogParser:
         self.rows: list[list[float]] = []
         self.checks: list[tuple] = []
         self.body = None
-        self.filter: dict = {}
+        self.regularise: dict = {}
         self.errors: list[str] = []
         self.markers: set[str] = set()
         self.halted = 0
@@ -64,9 +64,9 @@ class LogParser:
                     self.checks.append(tuple(float(v) for v in m.groups()))
                 elif m := BODY.match(line):
                     self.body = tuple(float(v) for v in m.groups())
-                elif m := SHEPARD.match(line):
-                    self.filter = {"density_filter_calls": int(m[1]), "density_filter_seconds": float(m[2]),
-                                   "density_filter_share": float(m[2]) / max(float(m[3]), 1e-9)}
+                elif m := REGULARISE.match(line):
+                    self.regularise = {"regularise_calls": int(m[1]), "regularise_seconds": float(m[2]),
+                                       "regularise_share": float(m[2]) / max(float(m[3]), 1e-9)}
                 else:
                     self.markers.add(line.split()[1])
             elif line.startswith("ERROR"):
@@ -102,7 +102,7 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
             "density_spread": float(np.max(rho_max - rho_min) / rho_max[0]),
             "lost_atoms": int(col["Atoms"][0] - col["Atoms"][-1])})
     record.diagnostics["lammps_wall_time_s"] = parsed.wall_time
-    record.diagnostics.update(parsed.filter)
+    record.diagnostics.update(parsed.regularise)
     nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
     if parsed.halted or parsed.lost or nan:
         symptoms = []
@@ -137,12 +137,12 @@ def _on_ranks(np_ranks: int, command: list[str]) -> list[str]:
 
 def deck_command(deck: Path, np_ranks: int, overrides: tuple[str, ...] = ()) -> list[str]:
     """The command that runs `deck` in its folder (with LAMMPS command-line `overrides`, e.g. -var):
-    `lmp`, or the Shepard driver for a deck that declares the density filter (plain `lmp` would
-    stop on its unset callback)."""
-    if FILTERED.search(deck.read_text()):
+    `lmp`, or the regularise driver for a deck that declares a density filter or particle shift
+    (plain `lmp` would stop on its unset callback)."""
+    if REGULARISED.search(deck.read_text()):
         # one thread per rank: numpy's thread pool left to its default slows the ranks by 15% (measured)
         return _on_ranks(np_ranks, ["env", "OMP_NUM_THREADS=1", "OPENBLAS_NUM_THREADS=1", sys.executable, "-m", "mpi4py",
-                                    "-m", "sph_case.shepard", deck.name, *overrides])
+                                    "-m", "sph_case.regularise", deck.name, *overrides])
     return lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite", *overrides]
 
 

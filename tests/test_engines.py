@@ -207,16 +207,17 @@ def test_sph_sphere_spins_at_half_the_shear_rate_with_its_own_pairs(tmp_path, pa
     assert low < spin / (scene["flow.shear_rate"] / 2) < high
 
 
-def test_shepard_filter_holds_the_density_and_keeps_the_sphere_spinning_at_half_the_shear_rate(tmp_path):
-    """sph.density_filter = shepard (the lammps module drives the deck, sph_case/shepard.py): over
-    the same 20 us the sphere test above spreads the fluid density by 0.68% unfiltered, 0.25%
-    filtered (measured); the spin stays at half the shear rate."""
+def test_regularised_fluid_holds_its_density_and_keeps_the_sphere_spinning_at_half_the_shear_rate(tmp_path):
+    """sph.density_filter = shepard and sph.particle_shift = fickian (the lammps module drives the
+    deck, sph_case/regularise.py): over the same 20 us the sphere test above spreads the fluid
+    density by 0.68% uncorrected, 0.25% filtered (measured); the spin stays at half the shear rate."""
     scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
-                 "run.end_time=2e-5", "sph.body_pairs=interacting", "sph.density_filter=shepard")
+                 "run.end_time=2e-5", "sph.body_pairs=interacting", "sph.density_filter=shepard",
+                 "sph.particle_shift=fickian")
     record, _ = run_method(scene, "sph", tmp_path, 2)
     d = record.diagnostics
     assert record.status == "ok", record.message
-    assert d["density_filter_calls"] == d["steps"] // scene["sph.filter_every"] + 1     # and once at the start
+    assert d["regularise_calls"] == d["steps"] // scene["sph.filter_every"] + 1     # and once at the start
     assert d["density_spread"] < 0.0045
     rows = np.loadtxt(tmp_path / "rotation.csv", delimiter=",", skiprows=1)
     spin = np.mean(np.abs(rows[rows[:, 0] > 1e-5, 2]))

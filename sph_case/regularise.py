@@ -1,0 +1,158 @@
+"""Particle regularisation of the SPH fluid, every N steps of an ordinary xcheck deck: a Shepard
+density re-initialisation and a Fickian particle shift, from Python through `fix external`.
+
+The stock SPH package integrates each particle's density by the continuity equation and moves each
+particle with its velocity; nothing pulls either back to order. Two corrections, each optional:
+
+- sph.density_filter = shepard (shepard_all): each fluid particle's density (each particle's) is
+  replaced by its Shepard kernel average over all neighbours within h (fluid, wall and body alike),
+  rho_i <- sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij, which keeps a uniform density exactly and
+  removes the particle-scale noise (Colagrossi & Landrini 2003);
+- sph.particle_shift = fickian: each fluid particle is moved down the gradient of the particles'
+  kernel concentration C_i = sum_j (m_j / rho_j) W_ij, dr_i = -D grad C_i (Lind et al. 2012), with
+  D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings. Wall and
+  body particles count in C, so the fluid next to them is evened out too; they never move. On a
+  regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
+  surface and, without the shift, brings that back round the periodic box (docs/lift.md).
+
+The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
+correction declares `fix regularise all external pf/callback N 1` (plain `lmp` then stops with
+"callback function not set", never runs uncorrected), and this driver runs the deck through the
+wheel's `lammps` module with the callback set:
+
+    mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.regularise in.lift.lmp [lmp options]
+
+Each rank corrects its own fluid particles with its ghosts (LAMMPS' ghosts reach the cutoff plus
+the skin), one pair search for both corrections, no communication added: the ghosts' densities and
+positions are half a step old, and a moved particle's ghosts follow at the next step's exchange.
+"""
+from __future__ import annotations
+
+import re
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.spatial import cKDTree
+
+FIX_ID = "regularise"
+FLUID_TYPE = 1
+LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADIENT (1 - q)^2 / h^5 (x_i - x_j)
+LUCY = 105 / (16 * np.pi)           # and W = LUCY (1 + 3q)(1 - q)^3 / h^3
+SHIFT_CAP = 0.1                     # the largest shift per call, in lattice spacings
+
+
+def lucy(q: np.ndarray) -> np.ndarray:
+    """The Lucy kernel's shape (1 + 3q)(1 - q)^3 at q = r/h."""
+    return (1 + 3 * q) * (1 - q) ** 3
+
+
+def pairs_within(x: np.ndarray, targets: np.ndarray, h: float) -> coo_matrix:
+    """Each target's neighbours within h among all of x, itself included (row: index into targets,
+    col: index into x, data: distance)."""
+    return cKDTree(x[targets]).sparse_distance_matrix(cKDTree(x), h, output_type="coo_matrix")
+
+
+def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, pairs: coo_matrix | None = None) -> np.ndarray:
+    """Shepard densities of the particles `targets` (indices into x) from all particles x with
+    densities rho, equal masses, kernel cutoff h."""
+    pairs = pairs_within(x, targets, h) if pairs is None else pairs
+    w = lucy(pairs.data / h)
+    return np.bincount(pairs.row, w, len(targets)) / np.bincount(pairs.row, w / rho[pairs.col], len(targets))
+
+
+def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
+          cap: float, pairs: coo_matrix | None = None) -> np.ndarray:
+    """The Fickian shifts [length] of the particles `targets`: -coefficient h^2 grad C, C the kernel sum of
+    the neighbours' volumes mass / rho, each shift's length at most `cap`."""
+    pairs = pairs_within(x, targets, h) if pairs is None else pairs
+    q = pairs.data / h
+    weight = -LUCY_GRADIENT * (1 - q) ** 2 / h**5 * mass / rho[pairs.col]
+    apart = x[targets][pairs.row] - x[pairs.col]
+    gradient = np.stack([np.bincount(pairs.row, weight * apart[:, k], len(targets)) for k in range(3)], axis=1)
+    moves = -coefficient * h**2 * gradient
+    length = np.linalg.norm(moves, axis=1)
+    return moves * np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
+
+
+def split_deck(text: str) -> tuple[str, str]:
+    """The deck up to its first `run` (set-up: the callback is set after it) and the rest (the runs).
+    Each part is run as a file, so `jump SELF label` works within it, never across."""
+    first = re.search(r"^run\s", text, re.M)
+    if first is None:
+        raise ValueError("deck has no run command")
+    head, rest = text[:first.start()], text[first.start():]
+    for part, other in ((head, rest), (rest, head)):
+        labels = set(re.findall(r"^label\s+(\S+)", part, re.M))
+        for target in re.findall(r"jump\s+SELF\s+(\w+)", part):
+            if target not in labels:
+                raise ValueError(f"jump SELF {target} crosses the deck's first run (the callback is set there)")
+    return head, rest
+
+
+class Regulariser:
+    """The fix's callback: the deck's corrections on the rank's particles every call, once per step."""
+
+    def __init__(self, lmp):
+        self.lmp, self.calls, self.seconds, self.last_step = lmp, 0, 0.0, None
+        number = lambda name: float(lmp.extract_variable(name))
+        self.h, self.mass = number("h"), number("particle_mass")
+        self.density = lmp.extract_variable("density_filter")
+        self.shift = lmp.extract_variable("particle_shift") == "fickian"
+        self.coefficient = number("shift_coefficient")
+        self.cap = SHIFT_CAP * min(number("ax"), number("ay"), number("az"))
+
+    def __call__(self, caller, step, nlocal, tag, x, f):
+        if step == self.last_step:      # a run's set-up repeats the previous run's last step
+            return
+        try:
+            start = time.perf_counter()
+            nall = nlocal + self.lmp.extract_global("nghost")
+            positions = self.lmp.numpy.extract_atom("x", nelem=nall, dim=3)
+            rho = self.lmp.numpy.extract_atom("rho", nelem=nall)
+            types = self.lmp.numpy.extract_atom("type", nelem=nall)
+            fluid = np.flatnonzero(types[:nlocal] == FLUID_TYPE)
+            targets = np.arange(nlocal) if self.density == "shepard_all" else fluid
+            pairs = pairs_within(positions, targets, self.h)
+            if self.shift:      # from the densities before the filter: the volumes the pair forces saw
+                moves = shift(positions, rho, targets, self.h, self.mass, self.coefficient, self.cap, pairs)
+            if self.density != "none":
+                rho[targets] = shepard(positions, rho, targets, self.h, pairs)
+            if self.shift:
+                moving = types[targets] == FLUID_TYPE
+                positions[targets[moving]] += moves[moving]
+            self.last_step, self.calls = step, self.calls + 1
+            self.seconds += time.perf_counter() - start
+        except Exception:               # an exception cannot cross LAMMPS' C callback: abort all ranks
+            traceback.print_exc()
+            sys.stdout.flush()
+            from mpi4py import MPI
+            MPI.COMM_WORLD.Abort(1)
+
+
+def main(argv: list[str]) -> int:
+    from mpi4py import MPI          # first: LAMMPS then runs on MPI_COMM_WORLD
+    from lammps import lammps
+    deck = Path(argv[0])
+    head, rest = split_deck(deck.read_text())
+    setup_file, runs_file = deck.with_name(deck.stem + ".setup.lmp"), deck.with_name(deck.stem + ".runs.lmp")
+    setup_file.write_text(head)
+    runs_file.write_text(rest)
+    lmp = lammps(cmdargs=["-log", "log.lammps", "-nocite", *argv[1:]])
+    lmp.file(str(setup_file))
+    callback = Regulariser(lmp)
+    lmp.set_fix_external_callback(FIX_ID, callback)
+    start = time.perf_counter()
+    lmp.file(str(runs_file))
+    seconds = MPI.COMM_WORLD.allreduce(callback.seconds, op=MPI.MAX)
+    elapsed = MPI.COMM_WORLD.allreduce(time.perf_counter() - start, op=MPI.MAX)
+    lmp.command(f'print "XCHECK regularise calls {callback.calls} seconds {seconds:.3f} of {elapsed:.3f}"')
+    lmp.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

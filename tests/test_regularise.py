@@ -1,0 +1,123 @@
+"""The particle regularisation (sph_case/regularise.py): the Shepard density re-initialisation and
+the Fickian particle shift on lattices with a known answer, and the command such a deck is run with."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sph_case import lammps as sph
+from sph_case.regularise import pairs_within, shepard, shift, split_deck
+
+H, DX = 1.5, 0.5        # the shipped h/dx = 3
+
+
+def lattice(n=16):
+    g = (np.arange(n) + 0.5) * DX
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+
+
+def interior(x, margin=H):
+    return np.flatnonzero(np.all((x > margin) & (x < 16 * DX - margin), axis=1))
+
+
+def test_a_uniform_density_is_kept_exactly():
+    x = lattice()
+    rho = np.full(len(x), 1.013)
+    inside = interior(x)
+    assert np.allclose(shepard(x, rho, inside, H), 1.013, rtol=1e-13, atol=0)
+
+
+def test_particle_scale_noise_is_removed_and_a_smooth_field_kept():
+    x = lattice()
+    smooth = 1.0 + 0.02 * np.sin(2 * np.pi * x[:, 0] / (16 * DX))     # 8 um wavelength, 5.3 h
+    noisy = smooth + np.random.default_rng(1).normal(0.0, 0.01, len(x))
+    inside = interior(x)
+    filtered = shepard(x, noisy, inside, H)
+    before, after = np.std(noisy[inside] - smooth[inside]), np.std(filtered - smooth[inside])
+    assert after < 0.3 * before      # white noise over ~110 weighted neighbours: ~0.22 of it is left
+    # a kernel average of a wave of 5.3 h damps it by a few per cent, no more
+    amplitude = np.polyfit(np.sin(2 * np.pi * x[inside, 0] / (16 * DX)), filtered, 1)[0]
+    assert 0.9 * 0.02 < amplitude < 0.02
+    assert abs(np.mean(filtered) - np.mean(noisy[inside])) < 1e-3
+
+
+def test_each_particle_counts_once_itself_included():
+    x = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    rho = np.array([1.0, 2.0, 1.5])
+    w = (1 + 3 / 3) * (1 - 1 / 3) ** 3          # the neighbour's weight at q = 1/3, relative to the self term
+    expected = (1 + w) / (1 / 1.0 + w / 2.0)
+    assert shepard(x, rho, np.array([0, 2]), H) == pytest.approx([expected, 1.5], rel=1e-12)
+
+
+def concentration_spread(x, inside):
+    pairs = pairs_within(x, inside, H)
+    c = np.bincount(pairs.row, (1 + 3 * pairs.data / H) * (1 - pairs.data / H) ** 3, len(inside))
+    return np.std(c) / np.mean(c)
+
+
+def test_a_regular_lattice_is_not_shifted_and_a_particle_pushed_aside_is_pushed_back():
+    x = lattice()
+    inside = interior(x)
+    rho = np.ones(len(x))
+    assert np.abs(shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)).max() < 1e-13
+    moved = inside[len(inside) // 2]
+    x[moved, 0] += 0.1 * DX
+    back = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX)[0]
+    assert back[0] < 0 and abs(back[0]) < 0.1 * DX and np.allclose(back[1:], 0, atol=1e-12)
+    capped = shift(x, rho, np.array([moved]), H, DX**3, 100.0, 0.01 * DX)[0]
+    assert np.linalg.norm(capped) == pytest.approx(0.01 * DX)
+
+
+def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away():
+    x = lattice(20) + np.random.default_rng(2).normal(0.0, 0.1 * DX, (20**3, 3))
+    inside = np.flatnonzero(np.all((x > 2 * H) & (x < 20 * DX - 2 * H), axis=1))
+    rho = np.ones(len(x))
+    before, start = concentration_spread(x, inside), x[inside].copy()
+    for _ in range(20):
+        x[inside] += shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)
+    assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0219 -> 0.0023 periodic
+    assert np.abs(np.mean(x[inside] - start, axis=0)).max() < 0.01 * DX
+    assert np.linalg.norm(x[inside] - start, axis=1).max() < 20 * 0.1 * DX
+
+
+def test_the_deck_is_split_at_its_first_run_and_a_regularised_deck_runs_under_the_driver(tmp_path):
+    text = ("fix integrate fluid sph\n"
+            "run             0\nlabel loop\nrun 10\njump SELF loop\n")
+    head, rest = split_deck(text)
+    assert head.endswith("fix integrate fluid sph\n") and rest.startswith("run             0")
+    deck = tmp_path / "in.lift.lmp"
+    deck.write_text("variable        regularise index yes\n" + text)
+    command = sph.deck_command(deck, 2, ("-var", "max_chunks", "1"))
+    assert command[-6:] == ["-m", "sph_case.regularise", "in.lift.lmp", "-var", "max_chunks", "1"]
+    deck.write_text("variable        regularise index no\n" + text)
+    assert "-in" in sph.deck_command(deck, 1) and "sph_case.regularise" not in sph.deck_command(deck, 1)
+
+
+@pytest.mark.parametrize("deck", ["channel", "couette", "lift", "migration"])
+def test_every_shipped_deck_splits_with_its_jumps_inside_each_part(deck):
+    from sph_case import regularise
+    head, rest = split_deck((Path(regularise.__file__).parent / f"{deck}.lmp").read_text())
+    assert "fix regularise all external" in head and rest.startswith("run")
+
+
+def test_a_jump_across_the_first_run_is_refused():
+    with pytest.raises(ValueError, match="jump SELF loop crosses"):
+        split_deck("label loop\nrun 10\njump SELF loop\n")
+
+
+@pytest.mark.parametrize("density, shifted, driver", [("none", "none", False), ("shepard", "none", True),
+                                                      ("shepard_all", "none", True), ("none", "fickian", True)])
+def test_the_scene_s_corrections_choose_the_driver(tmp_path, density, shifted, driver):
+    from sph_case import lift
+    from tests.conftest import load
+    scene = load("lift_sphere.toml", "lift.positions=[0.2]", f"sph.density_filter={density}",
+                 f"sph.particle_shift={shifted}")
+    deck, _, _ = lift.write_deck(scene, tmp_path)
+    assert ("sph_case.regularise" in sph.deck_command(deck, 2)) == driver
+    assert "fix regularise all external pf/callback ${filter_every} 1" in deck.read_text()
+
+
+def test_the_corrections_share_of_the_run_is_read_from_the_log():
+    parsed = sph.parse_log("XCHECK done\nXCHECK regularise calls 41 seconds 12.5 of 50.0\n")
+    assert parsed.regularise == {"regularise_calls": 41, "regularise_seconds": 12.5, "regularise_share": 0.25}
+    assert "done" in parsed.markers
