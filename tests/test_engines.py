@@ -282,25 +282,25 @@ def test_overset_free_spheroid_turns_at_jeffery_rate(tmp_path):
 
 # --- lift on a held sphere ----------------------------------------------------------------------
 # the shipped sphere check, coarsened: meshes of 8 (and 6) cells across H; SPH at the shipped
-# resolution in a box half as long, averaging three decay times (at h = 2 um the lift at 0.3 was
+# resolution in a box half as long, averaging two decay times (at h = 2 um the lift at 0.3 was
 # 0.6 +- 0.4: too coarse a body, a = 2.7 dx, to resolve it)
 LIFT_MESH = ["foam.cells_across=8", "foam.surface_level=3"]
-LIFT_SPH = ["channel.length=8e-6", "lift.transient=0.5", "run.end_time=4e-5", "lift.standard_error=0.02"]
+LIFT_SPH = ["channel.length=8e-6", "lift.transient=0.5", "run.end_time=3e-5", "lift.standard_error=0.02"]
 
 
 def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_wall(tmp_path):
     """Free along the flow and in rotation to lift.force_tolerance; outward at 0.3, inward at 0.6
-    of the half-side (Hood et al.'s pattern), none on the centre by symmetry."""
-    scene = load("lift_sphere.toml", *LIFT_MESH, "lift.positions=[0.0, 0.3, 0.6]", "compare.methods=['foam']")
+    of the half-side (Hood et al.'s pattern; the lift-map test below checks the centre)."""
+    scene = load("lift_sphere.toml", *LIFT_MESH, "lift.positions=[0.3, 0.6]", "compare.methods=['foam']")
     record, results = run_method(scene, "foam", tmp_path)
     assert record.status == "ok"
     c_l = {r["position"]: r["c_l"] for r in results}
-    assert abs(c_l[0.0]) < 1e-3 and c_l[0.3] > 0.5 and c_l[0.6] < -0.5
+    assert c_l[0.3] > 0.5 and c_l[0.6] < -0.5
     for label, _ in scene.cases():
         d = summary(tmp_path / label)["record"]["diagnostics"]
         assert max(abs(d["zero_drag_residual"]), abs(d["zero_torque_residual"])) <= scene["lift.force_tolerance"]
     # the free sphere lags the undisturbed flow near the wall and spins with half its vorticity
-    d = summary(tmp_path / scene.cases()[1][0])["record"]["diagnostics"]["meshes"]["n8"]
+    d = summary(tmp_path / scene.cases()[0][0])["record"]["diagnostics"]["meshes"]["n8"]
     velocity, spin = scene.with_values({"lift.positions": [0.3]}).undisturbed(scene.centre(0.3))
     assert d["u_p_m_s"] == pytest.approx(velocity, rel=0.02) and d["omega_rad_s"] == pytest.approx(spin[1], rel=0.05)
 
@@ -308,7 +308,7 @@ def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_
 def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp_path):
     """The held body's lateral force at 0.3 of the half-side, averaged with a block standard error:
     outward beyond three standard errors. (On the centre the mirror-symmetric lattice gives exactly
-    zero: the mesh test checks the centre.)"""
+    zero: the mesh's lift-map test checks the centre.)"""
     scene = load("lift_sphere.toml", *LIFT_SPH, "lift.positions=[0.3]", "compare.methods=['sph']")
     record, between = run_method(scene, "sph", tmp_path, np_ranks=2)
     assert record.status == "ok"
@@ -316,7 +316,7 @@ def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp
     d = summary(tmp_path)["record"]["diagnostics"]
     assert d["averaging_time_s"] >= 2 * scene.decay_time and d["density_spread"] < 0.1
     assert abs(d["zero_torque_residual"]) < 0.1           # free rotation: no mean torque (x lift scale x a)
-    assert not d["standard_error_reached"]          # 0.02 is out of reach in 40 us: it says so
+    assert not d["standard_error_reached"]          # 0.02 is out of reach in 30 us: it says so
     assert "end_time reached before lift.standard_error" in summary(tmp_path)["record"]["message"]
 
 
