@@ -10,9 +10,9 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   removes the particle-scale noise (Colagrossi & Landrini 2003);
 - sph.particle_shift = fickian: each fluid particle is moved down the gradient of the particles'
   kernel concentration C_i = sum_j (m_j / rho_j) W_ij, dr_i = -D grad C_i (Lind et al. 2012), with
-  D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings. Wall and
-  body particles count in C, so the fluid next to them is evened out too; they never move. On a
-  regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
+  D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings, and within
+  h of a wall only along it. Wall and body particles count in C, so the fluid next to them is
+  evened out too; they never move. On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
   surface and, without the shift, brings that back round the periodic box (docs/lift.md).
 
 The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
@@ -65,15 +65,19 @@ def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, pairs
 
 
 def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
-          cap: float, pairs: coo_matrix | None = None) -> np.ndarray:
+          cap: float, pairs: coo_matrix | None = None, walls: tuple = ()) -> np.ndarray:
     """The Fickian shifts [length] of the particles `targets`: -coefficient h^2 grad C, C the kernel sum of
-    the neighbours' volumes mass / rho, each shift's length at most `cap`."""
+    the neighbours' volumes mass / rho, each shift's length at most `cap`. `walls`: (axis, lo, hi) of the
+    planes bounding the fluid; within h of one only the components along it are kept (shifted across
+    it, the fluid left the walls: a duct's flow sped up by 0.8% in 232 us, 0.1% without, stability.md)."""
     pairs = pairs_within(x, targets, h) if pairs is None else pairs
     q = pairs.data / h
     weight = -LUCY_GRADIENT * (1 - q) ** 2 / h**5 * mass / rho[pairs.col]
     apart = x[targets][pairs.row] - x[pairs.col]
     gradient = np.stack([np.bincount(pairs.row, weight * apart[:, k], len(targets)) for k in range(3)], axis=1)
     moves = -coefficient * h**2 * gradient
+    for axis, lo, hi in walls:
+        moves[(x[targets, axis] - lo < h) | (hi - x[targets, axis] < h), axis] = 0.0
     length = np.linalg.norm(moves, axis=1)
     return moves * np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
 
@@ -104,6 +108,9 @@ class Regulariser:
         self.shift = lmp.extract_variable("particle_shift") == "fickian"
         self.coefficient = number("shift_coefficient")
         self.cap = SHIFT_CAP * min(number("ax"), number("ay"), number("az"))
+        self.walls = [(2, number("fluid_zlo"), number("fluid_zhi"))]
+        if lmp.extract_variable("y_boundary") == "f":
+            self.walls.append((1, number("fluid_ylo"), number("fluid_yhi")))
 
     def __call__(self, caller, step, nlocal, tag, x, f):
         if step == self.last_step:      # a run's set-up repeats the previous run's last step
@@ -118,7 +125,7 @@ class Regulariser:
             targets = np.arange(nlocal) if self.density == "shepard_all" else fluid
             pairs = pairs_within(positions, targets, self.h)
             if self.shift:      # from the densities before the filter: the volumes the pair forces saw
-                moves = shift(positions, rho, targets, self.h, self.mass, self.coefficient, self.cap, pairs)
+                moves = shift(positions, rho, targets, self.h, self.mass, self.coefficient, self.cap, pairs, self.walls)
             if self.density != "none":
                 rho[targets] = shepard(positions, rho, targets, self.h, pairs)
             if self.shift:

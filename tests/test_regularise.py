@@ -68,6 +68,17 @@ def test_a_regular_lattice_is_not_shifted_and_a_particle_pushed_aside_is_pushed_
     assert np.linalg.norm(capped) == pytest.approx(0.01 * DX)
 
 
+def test_next_to_a_wall_a_particle_is_shifted_only_along_it():
+    x = lattice()
+    rho = np.ones(len(x))
+    moved = interior(x)[len(interior(x)) // 2]
+    x[moved] += [0.1 * DX, 0.0, 0.1 * DX]
+    free = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX)[0]
+    wall = (2, x[moved, 2] - 0.5 * H, x[moved, 2] + 5 * H)          # a wall plane half h below it
+    along = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX, walls=(wall,))[0]
+    assert free[2] < 0 and along[2] == 0 and along[0] == pytest.approx(free[0])
+
+
 def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away():
     x = lattice(20) + np.random.default_rng(2).normal(0.0, 0.1 * DX, (20**3, 3))
     inside = np.flatnonzero(np.all((x > 2 * H) & (x < 20 * DX - 2 * H), axis=1))
