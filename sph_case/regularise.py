@@ -41,7 +41,6 @@ from scipy.spatial import cKDTree
 FIX_ID = "regularise"
 FLUID_TYPE = 1
 LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADIENT (1 - q)^2 / h^5 (x_i - x_j)
-LUCY = 105 / (16 * np.pi)           # and W = LUCY (1 + 3q)(1 - q)^3 / h^3
 SHIFT_CAP = 0.1                     # the largest shift per call, in lattice spacings
 
 
@@ -89,7 +88,7 @@ def split_deck(text: str) -> tuple[str, str]:
     if first is None:
         raise ValueError("deck has no run command")
     head, rest = text[:first.start()], text[first.start():]
-    for part, other in ((head, rest), (rest, head)):
+    for part in (head, rest):
         labels = set(re.findall(r"^label\s+(\S+)", part, re.M))
         for target in re.findall(r"jump\s+SELF\s+(\w+)", part):
             if target not in labels:
