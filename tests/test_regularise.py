@@ -86,9 +86,9 @@ def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away(
     before, start = concentration_spread(x, inside), x[inside].copy()
     for _ in range(20):
         x[inside] += shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)
-    assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0219 -> 0.0023 periodic
+    assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0241 -> 0.0027
     assert np.abs(np.mean(x[inside] - start, axis=0)).max() < 0.01 * DX
-    assert np.linalg.norm(x[inside] - start, axis=1).max() < 20 * 0.1 * DX
+    assert np.linalg.norm(x[inside] - start, axis=1).max() < 0.5 * DX      # measured 0.27 dx; the caps allow 2
 
 
 def test_the_deck_is_split_at_its_first_run_and_a_regularised_deck_runs_under_the_driver(tmp_path):
