@@ -88,7 +88,9 @@ class Sph(Engine, method="sph"):
         "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
                                   "shepard: each fluid particle's density replaced by its Shepard kernel average "
                                   "every sph.filter_every steps (sph_case/regularise.py); shepard_all: the wall and "
-                                  "body particles' too", choices=("none", "shepard", "shepard_all")),
+                                  "body particles' too; summation: each fluid particle's density set to its kernel "
+                                  "sum (a gap in the particles' arrangement lowers it)",
+                                  choices=("none", "shepard", "shepard_all", "summation")),
         "sph.particle_shift": key("str", "none", "none: fluid particles move with their velocity only; fickian: each "
                                   "also moved down the gradient of the kernel concentration every sph.filter_every "
                                   "steps (sph_case/regularise.py)", choices=("none", "fickian")),
@@ -96,6 +98,9 @@ class Sph(Engine, method="sph"):
                                      "(sph.particle_shift)", (lambda v: 0 < v <= 0.2, "in (0, 0.2]")),
         "sph.filter_every": key("int", 20, "steps between two calls of the density filter and the particle shift",
                                 (lambda v: v >= 1, ">= 1")),
+        "sph.initial_disorder": key("float", 0.0, "the fluid particles jittered at the start, at random by up to this "
+                                    "fraction of the spacing along each axis (0: the lattice; a check of how much a "
+                                    "result owes to the particles' arrangement)", (lambda v: 0 <= v <= 0.3, "in [0, 0.3]")),
         "sph.periodic_length": key("float", AUTO, "x-length of the SPH box [m] (auto: channel.length with a "
                                    "particle, else 3 h, enough for x-invariant flow)", positive),
         "bench.sph_refinements": key("vector", [1.5, 1.0, 0.75], "bench: SPH spacing and h scaled by these "

@@ -177,6 +177,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "particle_shift": scene["sph.particle_shift"],
         "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
+        "disorder": f"{scene['sph.initial_disorder']:g}",
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",

@@ -1,5 +1,6 @@
-"""Particle regularisation of the SPH fluid, every N steps of an ordinary xcheck deck: a Shepard
-density re-initialisation and a Fickian particle shift, from Python through `fix external`.
+"""Particle regularisation of the SPH fluid, every N steps of an ordinary xcheck deck: a density
+re-initialisation (Shepard or kernel summation) and a Fickian particle shift, from Python through
+`fix external`.
 
 The stock SPH package integrates each particle's density by the continuity equation and moves each
 particle with its velocity; nothing pulls either back to order. Two corrections, each optional:
@@ -8,6 +9,11 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   replaced by its Shepard kernel average over all neighbours within h (fluid, wall and body alike),
   rho_i <- sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij, which keeps a uniform density exactly and
   removes the particle-scale noise (Colagrossi & Landrini 2003);
+- sph.density_filter = summation: each fluid particle's density is set to its kernel sum over all
+  neighbours, rho_i <- rho0 sum_j W_ij / sum_lattice W (the perfect lattice's sum, so a lattice keeps
+  rho0 exactly). Unlike Shepard's average, which only smooths the densities the particles carry, it
+  sees the arrangement: where particles have spread apart the density and the pressure drop, and the
+  fluid closes the gap (the continuity equation alone never notices a gap it did not make);
 - sph.particle_shift = fickian: each fluid particle is moved down the gradient of the particles'
   kernel concentration C_i = sum_j (m_j / rho_j) W_ij, dr_i = -D grad C_i (Lind et al. 2012), with
   D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings, and within
@@ -63,6 +69,21 @@ def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, pairs
     return np.bincount(pairs.row, w, len(targets)) / np.bincount(pairs.row, w / rho[pairs.col], len(targets))
 
 
+def lattice_sum(spacings, h: float) -> float:
+    """The Lucy kernel shape summed over a lattice of these spacings about one of its sites, itself included."""
+    axes = [np.arange(-np.floor(h / d), np.floor(h / d) + 1) * d for d in spacings]
+    r = np.linalg.norm(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1), axis=-1)
+    return float(lucy(r[r < h] / h).sum())
+
+
+def summation(x: np.ndarray, targets: np.ndarray, h: float, rho0: float, reference: float,
+              pairs: coo_matrix | None = None) -> np.ndarray:
+    """Kernel-summation densities of the particles `targets` from all particles x (equal masses):
+    rho0 x their kernel sum over `reference`, the perfect lattice's (lattice_sum)."""
+    pairs = pairs_within(x, targets, h) if pairs is None else pairs
+    return rho0 * np.bincount(pairs.row, lucy(pairs.data / h), len(targets)) / reference
+
+
 def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
           cap: float, pairs: coo_matrix | None = None, walls: tuple = ()) -> np.ndarray:
     """The Fickian shifts [length] of the particles `targets`: -coefficient h^2 grad C, C the kernel sum of
@@ -106,7 +127,9 @@ class Regulariser:
         self.density = lmp.extract_variable("density_filter")
         self.shift = lmp.extract_variable("particle_shift") == "fickian"
         self.coefficient = number("shift_coefficient")
-        self.cap = SHIFT_CAP * min(number("ax"), number("ay"), number("az"))
+        spacings = [number("ax"), number("ay"), number("az")]
+        self.cap = SHIFT_CAP * min(spacings)
+        self.rho0, self.reference = number("rho0"), lattice_sum(spacings, self.h)
         self.walls = [(2, number("fluid_zlo"), number("fluid_zhi"))]
         if lmp.extract_variable("y_boundary") == "f":
             self.walls.append((1, number("fluid_ylo"), number("fluid_yhi")))
@@ -125,7 +148,9 @@ class Regulariser:
             pairs = pairs_within(positions, targets, self.h)
             if self.shift:      # from the densities before the filter: the volumes the pair forces saw
                 moves = shift(positions, rho, targets, self.h, self.mass, self.coefficient, self.cap, pairs, self.walls)
-            if self.density != "none":
+            if self.density == "summation":
+                rho[targets] = summation(positions, targets, self.h, self.rho0, self.reference, pairs)
+            elif self.density != "none":
                 rho[targets] = shepard(positions, rho, targets, self.h, pairs)
             if self.shift:
                 moving = types[targets] == FLUID_TYPE

@@ -12,7 +12,7 @@ import pytest
 from comparison import bench, rotation
 from core import analytic
 from foam_cases import case as foam
-from sph_case import bodies, case as sph, deck, field
+from sph_case import bodies, case as sph, deck, field, lift
 from sph_case import walls
 from xcheck import studies
 from xcheck.cli import main
@@ -318,6 +318,47 @@ def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp
     assert abs(d["zero_torque_residual"]) < 0.1           # free rotation: no mean torque (x lift scale x a)
     assert not d["standard_error_reached"]          # 0.02 is out of reach in 30 us: it says so
     assert "end_time reached before lift.standard_error" in summary(tmp_path)["record"]["message"]
+
+
+SETUP_POSITIONS = """
+import sys
+import numpy as np
+from mpi4py import MPI          # first: it loads the MPICH wheel's library that LAMMPS links to
+from lammps import lammps
+from sph_case.regularise import split_deck
+head, _ = split_deck(open(sys.argv[1]).read())
+lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+lmp.commands_string(head)
+n = lmp.get_natoms()
+np.savez(sys.argv[2], id=lmp.numpy.extract_atom("id", nelem=n).copy(), type=lmp.numpy.extract_atom("type", nelem=n).copy(),
+         x=lmp.numpy.extract_atom("x", nelem=n, dim=3).copy(), box=lmp.extract_box()[1])
+"""
+
+
+def test_initial_disorder_jitters_the_fluid_off_its_lattice_and_leaves_walls_and_body(tmp_path):
+    """sph.initial_disorder = 0.1 on the held sphere's deck, set up (no step run) beside the lattice
+    one: each fluid particle moved by at most 0.1 spacing along each axis and by about that spread
+    (uniform in +-0.1: rms 0.058), every wall and body particle where it was."""
+    frames = {}
+    for disorder in (0.0, 0.1):
+        scene = load("lift_sphere.toml", "lift.positions=[0.2]", f"sph.initial_disorder={disorder}")
+        (tmp_path / str(disorder)).mkdir()
+        deck, lay, _ = lift.write_deck(scene, tmp_path / str(disorder))
+        subprocess.run([sys.executable, "-c", SETUP_POSITIONS, str(deck), str(tmp_path / f"{disorder}.npz")],
+                       cwd=deck.parent, check=True, timeout=300)
+        frame = np.load(tmp_path / f"{disorder}.npz")
+        order = np.argsort(frame["id"])
+        frames[disorder] = {k: frame[k][order] for k in ("type", "x")}
+    lattice, jittered = frames[0.0], frames[0.1]
+    assert np.array_equal(lattice["type"], jittered["type"])
+    spacing = np.array([lay.x.spacing, lay.y.spacing, lay.z.spacing])
+    moved = jittered["x"] - lattice["x"]
+    moved[:, 0] -= lay.x.box * np.round(moved[:, 0] / lay.x.box)         # periodic in x
+    moved /= spacing
+    fluid = lattice["type"] == 1
+    assert np.abs(moved[fluid]).max() <= 0.1 + 1e-9
+    assert np.sqrt(np.mean(moved[fluid] ** 2)) == pytest.approx(0.1 / np.sqrt(3), rel=0.05)
+    assert np.abs(moved[~fluid]).max() == 0.0
 
 
 def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_path):

@@ -1,12 +1,12 @@
-"""The particle regularisation (sph_case/regularise.py): the Shepard density re-initialisation and
-the Fickian particle shift on lattices with a known answer, and the command such a deck is run with."""
+"""The particle regularisation (sph_case/regularise.py): the Shepard and summation density
+re-initialisations and the Fickian particle shift on lattices with a known answer, and the command such a deck is run with."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sph_case import lammps as sph
-from sph_case.regularise import pairs_within, shepard, shift, split_deck
+from sph_case.regularise import lattice_sum, lucy, pairs_within, shepard, shift, split_deck, summation
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -47,6 +47,26 @@ def test_each_particle_counts_once_itself_included():
     w = (1 + 3 / 3) * (1 - 1 / 3) ** 3          # the neighbour's weight at q = 1/3, relative to the self term
     expected = (1 + w) / (1 / 1.0 + w / 2.0)
     assert shepard(x, rho, np.array([0, 2]), H) == pytest.approx([expected, 1.5], rel=1e-12)
+
+
+def test_summation_keeps_a_lattice_at_rho0_and_sees_a_gap_that_shepard_does_not():
+    """On the lattice the kernel sum is the reference exactly; take one particle out and its
+    neighbours' summation density drops by its kernel weight, while Shepard's average of unchanged
+    densities stays rho0 (why the summation can close gaps the continuity equation left)."""
+    x = lattice()
+    inside = interior(x)
+    reference = lattice_sum([DX, DX, DX], H)
+    # the Lucy kernel 105 / (16 pi h^3) (1 + 3q)(1 - q)^3 summed on the lattice: its integral, 1, to 0.5% (1.0022)
+    assert 105 / (16 * np.pi * H**3) * DX**3 * reference == pytest.approx(1.0, rel=5e-3)
+    assert np.allclose(summation(x, inside, H, 1.0, reference), 1.0, rtol=1e-12, atol=0)
+    gone = inside[len(inside) // 2]
+    kept = np.delete(np.arange(len(x)), gone)
+    x_gap = x[kept]
+    near = np.flatnonzero(np.linalg.norm(x_gap - x[gone], axis=1) < DX * 1.01)       # its six nearest
+    assert len(near) == 6
+    drop = 1.0 - summation(x_gap, near, H, 1.0, reference)
+    assert drop == pytest.approx(np.full(6, lucy(DX / H) / reference), rel=1e-12)
+    assert np.allclose(shepard(x_gap, np.ones(len(x_gap)), near, H), 1.0, rtol=1e-13)
 
 
 def concentration_spread(x, inside):
