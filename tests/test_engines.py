@@ -121,6 +121,23 @@ def test_blow_up_is_detected_and_not_written(duct, tmp_path):
     assert summary(tmp_path)["status"] == "unstable" and (tmp_path / "log.lammps").exists()
 
 
+def test_a_jittered_fluid_flows_slower_and_the_particle_shift_restores_it(duct, tmp_path):
+    """The demo duct from its lattice, from the lattice jittered by +-0.1 dx, and jittered with the
+    particle shift on: the disorder alone slows the flow (measured -2.2%, L2 1.0% -> 3.8%: the
+    sums of Morris' term, calibrated on the lattice, act otherwise on disordered particles;
+    docs/stability.md); the shift brings it back to the lattice's (-0.05%)."""
+    runs = {}
+    for label, extra in {"lattice": [], "jittered": ["sph.initial_disorder=0.1"],
+                         "shifted": ["sph.initial_disorder=0.1", "sph.particle_shift=fickian"]}.items():
+        record, _ = run_method(duct(*extra), "sph", tmp_path / label, np_ranks=2)
+        assert record.status == "ok" and record.diagnostics["steady"], label
+        runs[label] = record
+    mean = {label: record.diagnostics["u_mean_m_s"] for label, record in runs.items()}
+    assert mean["jittered"] < 0.985 * mean["lattice"]
+    assert mean["shifted"] == pytest.approx(mean["lattice"], rel=0.005)
+    assert runs["shifted"].errors["l2"] < 1.25 * runs["lattice"].errors["l2"] < runs["jittered"].errors["l2"]
+
+
 def test_interrupted_run_keeps_logs_and_says_so(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "xcheck.cli", "run", str(DUCT), "--method", "sph",
