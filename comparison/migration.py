@@ -383,7 +383,10 @@ class Migration(Duct, kind="migration"):
             series = {labels[m]: trajectory.read_csv(run_dir / m / "trajectory.csv") for m in done}
             series = {k: v for k, v in series.items() if v is not None}
             trajectory.plot(run_dir / "migration.png", self, {k: (raw, None) for k, raw in series.items()})
-            body = self._pair_html(done, labels, series)
+            checks = {label: self.lift_line_check(raw["t"], raw["centre"]) for label, raw in series.items()}
+            if any(checks.values()):
+                summary["lift_line_check"] = checks
+            body = self._pair_html(done, labels, checks)
             summary["files"] = {"report": "report.html", "plot": "migration.png"}
         runs = [report.row(["method", "status", "wall time [s]", "ranks", "size", "notes"], "th")]
         for method, (rec, _) in results.items():
@@ -408,7 +411,7 @@ class Migration(Duct, kind="migration"):
                 f"axis (logrolling e < {trajectory.LOGROLLING_MAX:g}, tumbling e > {trajectory.TUMBLING_MIN:g}, "
                 "kayaking between)")
 
-    def _pair_html(self, done: dict, labels: dict, series: dict) -> str:
+    def _pair_html(self, done: dict, labels: dict, checks: dict) -> str:
         names = list(done)
         head = ["quantity"] + [labels[m] for m in names] + (["difference"] if len(names) == 2 else [])
         rows = [report.row(head, "th")]
@@ -419,10 +422,9 @@ class Migration(Duct, kind="migration"):
                 numbers = [v for v in values if isinstance(v, (int, float))]
                 cells.append(trajectory.fmt(values[0] - values[1]) if len(numbers) == 2 else "")
             rows.append(report.row(cells))
-        checks = [(label, c) for label, raw in series.items() for c in self.lift_line_check(raw["t"], raw["centre"])]
-        if checks:
+        if any(checks.values()):
             rows.append(report.row(["lift line check", "measured [mm/s]", "held lift / drag [mm/s]", "ratio"], "th"))
-            for label, c in checks:
+            for label, c in ((label, c) for label, found in checks.items() for c in found):
                 rows.append(report.row([f"{label} at {c['position']:+.2f}", f"{c['measured_m_s'] * 1e3:.3f}",
                                         f"{c['predicted_m_s'] * 1e3:.3f} +- {c['predicted_error_m_s'] * 1e3:.3f}",
                                         trajectory.fmt(c["ratio"])]))

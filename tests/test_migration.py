@@ -254,6 +254,8 @@ def test_judge_and_report_of_a_synthetic_migration(tmp_path):
     summary = scene.report({"sph": (record, result)}, {"sph": "SPH"}, tmp_path)
     html = (tmp_path / "report.html").read_text()
     assert summary["status"] == "ok" and "lift line check" in html and (tmp_path / "migration.png").exists()
+    written = json.loads((tmp_path / "summary.json").read_text())["lift_line_check"]["SPH"]
+    assert [row["position"] for row in written] == [0.2] and written[0]["ratio"] > 0
 
 
 # --- the lift-map route (foam_cases/liftmap.py) on synthetic maps with a known trajectory ----------
