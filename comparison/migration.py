@@ -422,12 +422,7 @@ class Migration(Duct, kind="migration"):
                 numbers = [v for v in values if isinstance(v, (int, float))]
                 cells.append(trajectory.fmt(values[0] - values[1]) if len(numbers) == 2 else "")
             rows.append(report.row(cells))
-        if any(checks.values()):
-            rows.append(report.row(["lift line check", "measured [mm/s]", "held lift / drag [mm/s]", "ratio"], "th"))
-            for label, c in ((label, c) for label, found in checks.items() for c in found):
-                rows.append(report.row([f"{label} at {c['position']:+.2f}", f"{c['measured_m_s'] * 1e3:.3f}",
-                                        f"{c['predicted_m_s'] * 1e3:.3f} +- {c['predicted_error_m_s'] * 1e3:.3f}",
-                                        trajectory.fmt(c["ratio"])]))
+        rows += trajectory.lift_line_rows(checks)
         return (f"<table>{''.join(rows)}</table>"
                 '<p><img src="migration.png" alt="trajectory, orientation and rotation of each method"></p>'
                 "<p>Each method's folder holds its trajectory.csv (and trajectory.vtp for ParaView); "

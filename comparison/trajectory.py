@@ -225,6 +225,16 @@ def fmt(value) -> str:
     return str(value)
 
 
+def lift_line_rows(checks: dict) -> list[str]:
+    """The report's rows of the lift-line check: per method label, its rows of Migration.lift_line_check."""
+    rows = [report.row(["lift line check", "measured [mm/s]", "held lift / drag [mm/s]", "ratio"], "th")]
+    for label, found in checks.items():
+        rows += [report.row([f"{label} at {c['position']:+.2f}", f"{c['measured_m_s'] * 1e3:.3f}",
+                             f"{c['predicted_m_s'] * 1e3:.3f} +- {c['predicted_error_m_s'] * 1e3:.3f}", fmt(c["ratio"])])
+                 for c in found]
+    return rows if any(checks.values()) else []
+
+
 def summary_line(r: dict) -> str:
     y, z = (v * 1e6 for v in r["focusing_position_m"])
     tf = f"t_f = {r['focusing_time_s'] * 1e6:.1f} us, L_f = {r['focusing_length_m'] * 1e6:.1f} um" \
