@@ -5,6 +5,9 @@ Observable "field": the duct (template `duct/` edited with foamlib) -> blockMesh
 Observable "rotation": the quasi-static torque-free rates of a fixed spheroid (quasistatic.py).
 Observable "force": a held particle's lift, free along the flow and in rotation (lift.py).
 Observable "trajectory": a free particle's migration from a map of such held solves (liftmap.py).
+
+OpenFOAM engine `overset`: a free particle in overPimpleDyMFoam, turning in Couette flow
+("rotation", overset.py) or migrating down the periodic duct ("trajectory", oversetduct.py).
 """
 from __future__ import annotations
 
@@ -19,8 +22,8 @@ from foamlib import FoamCase, FoamFile
 from core import units
 from core.engine import Engine
 from core.record import RunRecord, Unstable, outcome
-from core.scene import MIN_ACROSS, SceneError, key, positive
-from foam_cases import lift, liftmap, quasistatic
+from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
+from foam_cases import lift, liftmap, overset, oversetduct, quasistatic
 from foam_cases.openfoam import clone, decompose, stage
 
 TEMPLATE = Path(__file__).with_name("duct")
@@ -204,3 +207,60 @@ class Foam(Engine, method="foam"):
         cell = scene["channel.height"] / scene["foam.cells_across"]
         return [(f"level{int(n)}", {"foam.surface_level": int(n)}, cell / 2 ** int(n))
                 for n in scene["bench.foam_surface_levels"]]
+
+
+class Overset(Engine, method="overset"):
+    labels = {"rotation": "OpenFOAM overset (free)", "trajectory": "OpenFOAM overset (free)"}
+    keys = {
+        "overset.cells_across": key("int", 32, "overset: background cells across channel.height (the Couette gap, the duct's z side)",
+                                    (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
+        "overset.surface_level": key("int", 2, "overset: snappyHexMesh level at the particle in the "
+                                     "component (each level halves the background cell)", (lambda v: 0 <= v <= 5, "in 0..5")),
+        "overset.step": key("float", 0.02, "overset: time step x the shear rate (migration: x U_max / (H/2))", (lambda v: 0 < v <= 0.1, "in (0, 0.1]")),
+        "overset.min_density_ratio": key("float", 10.0, "overset: the free body is run at least this many "
+                                         "times as dense as the fluid (v1912's explicit coupling diverges for lighter "
+                                         "bodies; a numerical floor under particle.density, stated in each record)", positive),
+        "overset.relaxation": key("float", 0.3, "overset: six-DoF accelerationRelaxation",
+                                  (lambda v: 0 < v <= 1, "in (0, 1]")),
+        "overset.outer_correctors": key("int", 3, "overset: PIMPLE outer correctors per step (they "
+                                        "converge the fluid; v1912 moves the body once per step)", (lambda v: v >= 1, ">= 1")),
+        "overset.settle_angle": key("float", 20.0, "couette, overset: the period is timed from when the body has "
+                                    "turned this far [deg] (its start-up kick in the suddenly imposed shear left "
+                                    "behind)", (lambda v: 0 <= v < 180, "in [0, 180)")),
+        "overset.margin": key("float", AUTO, "overset: component box beyond the particle [m] (auto: 3 "
+                              "background cells; with 1.5 cells a lambda = 2 body turned at half Jeffery's rate)", positive),
+        "bench.overset_surface_levels": key("vector", [1, 2], "bench, couette: overset surface levels",
+                                            (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
+        "stability.overset_relaxations": key("vector", [0.3, 1.0], "stability sweep: overset accelerationRelaxation "
+                                             "values", (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 1, "values in (0, 1]")),
+        "stability.overset_density_ratios": key("vector", [1.0, 3.0, 10.0], "stability sweep: overset body / fluid "
+                                                "density ratios (overset.min_density_ratio)",
+                                                (lambda v: len(v) >= 1 and min(v) > 0, "values > 0")),
+        "stability.overset_orbit_fraction": key("float", 0.1, "stability sweep: simulated time of each overset run, "
+                                                "in Jeffery periods", (lambda v: 0 < v <= 1, "in (0, 1]")),
+    }
+
+    def check(self, scene) -> None:
+        if scene.observable == "trajectory":
+            oversetduct.check_room(scene)
+        else:
+            overset.check_room(scene)
+
+    def run(self, scene, run_dir, np_ranks=1, say=print, resume=False):
+        if scene.observable == "trajectory":
+            return oversetduct.run_trajectory(scene, run_dir, np_ranks, say)
+        return overset.run_rotation(scene, run_dir, np_ranks, say)
+
+    def bench_levels(self, scene):
+        cell = overset.background_cell(scene)
+        return [(f"level{int(n)}", {"overset.surface_level": int(n)}, cell / 2 ** int(n))
+                for n in scene["bench.overset_surface_levels"]]
+
+    def stability_sweep(self, scene):
+        return {"column": ("overset.relaxation", scene["stability.overset_relaxations"]),
+                "row": ("overset.min_density_ratio", scene["stability.overset_density_ratios"]),
+                "fixed": {"run.end_time": scene["stability.overset_orbit_fraction"] * scene.jeffery_period},
+                "note": f"Each run: {scene['stability.overset_orbit_fraction']:g} Jeffery periods of a free body; "
+                        f"divergence is detected as a body spin above {overset.SPIN_LIMIT} x the shear rate, NaN, or a "
+                        "floating-point exception of the solver. Spin noise: rms step-to-step scatter of the body's "
+                        "spin (white-noise estimate from second differences)."}

@@ -29,20 +29,20 @@ import numpy as np
 from foamlib import FoamFieldFile, FoamFile
 
 from core import units
-from core.engine import Engine
 from core.record import Failed, RunRecord, Unstable, outcome
-from core.scene import AUTO, MIN_ACROSS, InputError, key, positive
+from core.scene import AUTO, InputError
 from foam_cases.openfoam import clone, decompose, mesh_figures, stage
 from foam_cases.quasistatic import TEMPLATE as COUETTE
 from meshes import spheroid
 
 TEMPLATE = Path(__file__).with_name("overset")
-SHARED = ["constant/transportProperties", "constant/turbulenceProperties", "system/blockMeshDict",
-          "system/decomposeParDict"]
+SHARED = ["constant/transportProperties", "constant/turbulenceProperties", "system/decomposeParDict"]
 COMPONENT_SHARED = ["system/controlDict", "system/fvSchemes", "system/fvSolution", "system/snappyHexMeshDict"]
 TIME = re.compile(r"^Time = ([-+0-9.eE]+)$", re.M)
 ORIENTATION = re.compile(r"^\s*Orientation: \(([^)]*)\)", re.M)
 SPIN = re.compile(r"^\s*Angular velocity: \(([^)]*)\)", re.M)
+CENTRE = re.compile(r"^\s*Centre of mass: \(([^)]*)\)", re.M)
+VELOCITY = re.compile(r"^\s*Linear velocity: \(([^)]*)\)", re.M)
 MARGIN_CELLS = 3           # component cells beyond the particle: overlap for a two-way overset coupling
 SPIN_LIMIT = 10             # a body spinning faster than this x the shear rate has diverged
 CLEARANCE_CELLS = 1         # background cells kept between the swept component and any boundary
@@ -98,18 +98,22 @@ def _copy(names, source: Path, target: Path) -> None:
         shutil.copy(source / name, target / name)
 
 
-def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
-    """The background case in case_dir and the component mesh case in case_dir/particle."""
+def assemble(scene, case_dir: Path, background: Path, rate: float) -> dict:
+    """An overset case in case_dir: the background box of `background`'s blockMeshDict, and the
+    component mesh case in case_dir/particle about the particle (its major axis along x); the body's
+    mass and inertia, the time step overset.step / rate. The caller sets the walls, the motion's
+    constraints and start, and any body force."""
     clone(TEMPLATE, case_dir)
     _copy(SHARED, COUETTE, case_dir)
+    shutil.copy(background / "system/blockMeshDict", case_dir / "system/blockMeshDict")
     component = case_dir / "particle"
     _copy(COMPONENT_SHARED, COUETTE, component)
     um = units.LENGTH
     cell = background_cell(scene)
     sizes = [scene[f"channel.{k}"] for k in ("length", "width", "height")]
-    background = FoamFile(case_dir / "system/blockMeshDict")
-    background["L"], background["W"], background["H"] = (s * um for s in sizes)
-    background["nx"], background["ny"], background["nz"] = (max(1, round(s / cell)) for s in sizes)
+    blocks = FoamFile(case_dir / "system/blockMeshDict")
+    blocks["L"], blocks["W"], blocks["H"] = (s * um for s in sizes)
+    blocks["nx"], blocks["ny"], blocks["nz"] = (max(1, round(s / cell)) for s in sizes)
     centre = np.asarray(scene["particle.center"], float)
     half, _ = component_box(scene)
     counts = [max(2, round(2 * h / cell)) for h in half]
@@ -125,11 +129,6 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
     spheroid.write_stl(component / "constant/triSurface/particle.stl",
                        spheroid.surface([v * um for v in scene["particle.semi_axes"]], centre * um, [1.0, 0.0, 0.0]))
 
-    gamma = scene["flow.shear_rate"]
-    u_plate = scene.wall_speed
-    velocity = FoamFile(case_dir / "0/U")
-    velocity["boundaryField", "bottom", "value"] = [-u_plate, 0.0, 0.0]
-    velocity["boundaryField", "top", "value"] = [u_plate, 0.0, 0.0]
     a, b, _ = scene["particle.semi_axes"]
     density = body_density(scene)
     mass = density * 4 / 3 * math.pi * a * b * b
@@ -139,23 +138,35 @@ def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
     motion[coeffs, "mass"] = mass
     spin_inertia = 0.2 * mass * (a * a + b * b)
     motion[coeffs, "momentOfInertia"] = [0.4 * mass * b * b, spin_inertia, spin_inertia]
-    # start turning at Jeffery's rate for phi = 0 (a body at rest in the shear overshoots and
-    # carries a phase error of several degrees through the orbit)
-    motion[coeffs, "angularMomentum"] = [0.0, spin_inertia * gamma / (scene.aspect_ratio ** 2 + 1), 0.0]
     motion[coeffs, "rhoInf"] = scene["fluid.density"]
     motion[coeffs, "accelerationRelaxation"] = scene["overset.relaxation"]
     motion[coeffs, "constraints", "centre", "centreOfRotation"] = centre.tolist()
     FoamFile(case_dir / "constant/transportProperties")["nu"] = scene.nu
-    dt = scene["overset.step"] / gamma
+    dt = scene["overset.step"] / rate
     control = FoamFile(case_dir / "system/controlDict")
     control["deltaT"] = dt
     control["endTime"] = scene.end_time
     steps = math.ceil(scene.end_time / dt)
     control["writeInterval"] = max(1, steps // 10) if "foam_vtk" in scene["outputs.write"] else 10 * steps
     FoamFile(case_dir / "system/fvSolution")["PIMPLE", "nOuterCorrectors"] = scene["overset.outer_correctors"]
-    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
-    return {"dt_s": dt, "component_cells": int(np.prod(counts)), "mass_kg": mass,
+    return {"dt_s": dt, "component_cells": int(np.prod(counts)), "mass_kg": mass, "spin_inertia": spin_inertia,
             "density_ratio": density / scene["fluid.density"]}
+
+
+def write_case(scene, case_dir: Path, np_ranks: int) -> dict:
+    """The Couette case: plates at +-U, the body held at its centre and free to turn about y."""
+    gamma = scene["flow.shear_rate"]
+    plan = assemble(scene, case_dir, COUETTE, gamma)
+    u_plate = scene.wall_speed
+    velocity = FoamFile(case_dir / "0/U")
+    velocity["boundaryField", "bottom", "value"] = [-u_plate, 0.0, 0.0]
+    velocity["boundaryField", "top", "value"] = [u_plate, 0.0, 0.0]
+    # start turning at Jeffery's rate for phi = 0 (a body at rest in the shear overshoots and
+    # carries a phase error of several degrees through the orbit)
+    FoamFile(case_dir / "constant/dynamicMeshDict")["sixDoFRigidBodyMotionCoeffs", "angularMomentum"] = \
+        [0.0, plan["spin_inertia"] * gamma / (scene.aspect_ratio ** 2 + 1), 0.0]
+    decompose(case_dir, np_ranks, [np_ranks, 1, 1])
+    return plan
 
 
 def mesh(case_dir: Path) -> dict:
@@ -186,14 +197,16 @@ def start_in_couette_flow(scene, case_dir: Path) -> None:
 
 
 class MotionReader:
-    """The body's (t, phi, dphi/dt), one row per completed time step, fed the solver log's lines
-    as they come: the last outer corrector's motion report before the next `Time =` line. phi
-    is the body x axis (the major axis) in the x-z plane, unwrapped."""
+    """The body's motion, one row per completed time step, fed the solver log's lines as they come:
+    the last outer corrector's motion report before the next `Time =` line. `t`, `phi` (the body x
+    axis, the major axis, in the x-z plane, unwrapped) and `rate` (dphi/dt) for a body turning about
+    y; `centre`, `velocity`, `axis` (the major axis) and `omega` (3-vectors) for a free one."""
 
     def __init__(self):
         self.t, self.phi, self.rate = [], [], []
+        self.centre, self.velocity, self.axis, self.omega = [], [], [], []
         self.time = None
-        self.orientation = self.spin = None
+        self.report = {}
         self.fpe = False
 
     def feed(self, lines) -> "MotionReader":
@@ -201,24 +214,34 @@ class MotionReader:
             if m := TIME.match(line):
                 self._close()
                 self.time = float(m[1])
-            elif m := ORIENTATION.match(line):
-                self.orientation = m[1]
-            elif m := SPIN.match(line):
-                self.spin = m[1]
             elif "sigFpe" in line:
                 self.fpe = True
+            else:
+                for name, pattern in (("orientation", ORIENTATION), ("spin", SPIN), ("centre", CENTRE),
+                                      ("velocity", VELOCITY)):
+                    if m := pattern.match(line):
+                        self.report[name] = np.array(m[1].split(), float)
         return self
 
+    def flush(self) -> None:
+        """Close the last step's report (a solver's log ends without a next `Time =` line)."""
+        self._close()
+
     def _close(self) -> None:
-        if self.time is not None and self.orientation and self.spin:
-            r = np.array(self.orientation.split(), float).reshape(3, 3)
-            phi = math.atan2(r[2, 0], r[0, 0])
-            if self.phi:                        # headless axis: continue modulo pi
-                phi += math.pi * round((self.phi[-1] - phi) / math.pi)
-            self.t.append(self.time)
-            self.phi.append(phi)
-            self.rate.append(-float(self.spin.split()[1]))
-        self.orientation = self.spin = None
+        report, self.report = self.report, {}
+        if self.time is None or "orientation" not in report or "spin" not in report:
+            return
+        r = report["orientation"].reshape(3, 3)
+        phi = math.atan2(r[2, 0], r[0, 0])
+        if self.phi:                        # headless axis: continue modulo pi
+            phi += math.pi * round((self.phi[-1] - phi) / math.pi)
+        self.t.append(self.time)
+        self.phi.append(phi)
+        self.rate.append(-report["spin"][1])
+        self.axis.append(r[:, 0])
+        self.omega.append(report["spin"])
+        self.centre.append(report.get("centre", np.full(3, np.nan)))
+        self.velocity.append(report.get("velocity", np.full(3, np.nan)))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.array(self.t), np.array(self.phi), np.array(self.rate)
@@ -237,6 +260,25 @@ def divergence(rates, shear_rate: float) -> str | None:
         return (f"body spin {np.nanmax(np.abs(rates)) / shear_rate:.3g} x shear rate: divergence of the "
                 "fluid-body coupling detected")
     return None
+
+
+def solve(case_dir: Path, np_ranks: int, watch, motion: MotionReader, log: str = "log.overPimpleDyMFoam") -> None:
+    """overPimpleDyMFoam, its log fed to watch; a floating-point exception is a detected divergence."""
+    try:
+        stage(["overPimpleDyMFoam"], case_dir, log, np_ranks=np_ranks, watch=watch)
+    except Failed:
+        if motion.fpe:
+            raise Unstable("floating-point exception in overPimpleDyMFoam: divergence detected") from None
+        raise
+
+
+def export_vtk(scene, case_dir: Path, np_ranks: int, record: RunRecord) -> None:
+    """The written fields as VTK (ParaView), where outputs.write asks for foam_vtk."""
+    if "foam_vtk" in scene["outputs.write"]:
+        if np_ranks > 1:
+            stage(["reconstructPar"], case_dir)
+        stage(["foamToVTK"], case_dir)
+        record.files["foam_vtk"] = "case/VTK"
 
 
 def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
@@ -282,18 +324,10 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
             f"dt = {plan['dt_s']:.3g} s ({scene['overset.step']:g} / shear rate), density ratio "
             f"{plan['density_ratio']:g}, {np_ranks} rank(s), case {case_dir}")
         try:
-            stage(["overPimpleDyMFoam"], case_dir, np_ranks=np_ranks, watch=watch)
-        except Failed:
-            if motion.fpe:
-                raise Unstable("floating-point exception in overPimpleDyMFoam: divergence detected") from None
-            raise
+            solve(case_dir, np_ranks, watch, motion)
         finally:
             record.counts["steps"] = len(motion.t)
-        if "foam_vtk" in scene["outputs.write"]:
-            if np_ranks > 1:
-                stage(["reconstructPar"], case_dir)
-            stage(["foamToVTK"], case_dir)
-            record.files["foam_vtk"] = "case/VTK"
+        export_vtk(scene, case_dir, np_ranks, record)
         if not state["stopping"]:
             record.message = "run.end_time reached before the half orbits"
         t, phi, rate = motion.arrays()
@@ -303,55 +337,3 @@ def run_rotation(scene, run_dir: Path, np_ranks: int = 1, say=print):
             if len(late) > 2 else None
         turning = {"t": t, "phi": phi, "rate": rate, "settle": settle}
     return record, turning
-
-
-class Overset(Engine, method="overset"):
-    labels = {"rotation": "OpenFOAM overset (free)"}
-    keys = {
-        "overset.cells_across": key("int", 32, "couette, overset: background cells across the gap",
-                                    (lambda v: v >= MIN_ACROSS, f">= {MIN_ACROSS}")),
-        "overset.surface_level": key("int", 2, "couette, overset: snappyHexMesh level at the particle in the "
-                                     "component (each level halves the background cell)", (lambda v: 0 <= v <= 5, "in 0..5")),
-        "overset.step": key("float", 0.02, "couette, overset: time step x shear rate", (lambda v: 0 < v <= 0.1, "in (0, 0.1]")),
-        "overset.min_density_ratio": key("float", 10.0, "couette, overset: the free body is run at least this many "
-                                         "times as dense as the fluid (v1912's explicit coupling diverges for lighter "
-                                         "bodies; a numerical floor under particle.density, stated in each record)", positive),
-        "overset.relaxation": key("float", 0.3, "couette, overset: six-DoF accelerationRelaxation",
-                                  (lambda v: 0 < v <= 1, "in (0, 1]")),
-        "overset.outer_correctors": key("int", 3, "couette, overset: PIMPLE outer correctors per step (they "
-                                        "converge the fluid; v1912 moves the body once per step)", (lambda v: v >= 1, ">= 1")),
-        "overset.settle_angle": key("float", 20.0, "couette, overset: the period is timed from when the body has "
-                                    "turned this far [deg] (its start-up kick in the suddenly imposed shear left "
-                                    "behind)", (lambda v: 0 <= v < 180, "in [0, 180)")),
-        "overset.margin": key("float", AUTO, "couette, overset: component box beyond the particle [m] (auto: 3 "
-                              "background cells; with 1.5 cells a lambda = 2 body turned at half Jeffery's rate)", positive),
-        "bench.overset_surface_levels": key("vector", [1, 2], "bench, couette: overset surface levels",
-                                            (lambda v: len(v) >= 2 and min(v) >= 0, "at least two values >= 0")),
-        "stability.overset_relaxations": key("vector", [0.3, 1.0], "stability sweep: overset accelerationRelaxation "
-                                             "values", (lambda v: len(v) >= 1 and 0 < min(v) and max(v) <= 1, "values in (0, 1]")),
-        "stability.overset_density_ratios": key("vector", [1.0, 3.0, 10.0], "stability sweep: overset body / fluid "
-                                                "density ratios (overset.min_density_ratio)",
-                                                (lambda v: len(v) >= 1 and min(v) > 0, "values > 0")),
-        "stability.overset_orbit_fraction": key("float", 0.1, "stability sweep: simulated time of each overset run, "
-                                                "in Jeffery periods", (lambda v: 0 < v <= 1, "in (0, 1]")),
-    }
-
-    def check(self, scene) -> None:
-        check_room(scene)
-
-    def run(self, scene, run_dir, np_ranks=1, say=print):
-        return run_rotation(scene, run_dir, np_ranks, say)
-
-    def bench_levels(self, scene):
-        cell = background_cell(scene)
-        return [(f"level{int(n)}", {"overset.surface_level": int(n)}, cell / 2 ** int(n))
-                for n in scene["bench.overset_surface_levels"]]
-
-    def stability_sweep(self, scene):
-        return {"column": ("overset.relaxation", scene["stability.overset_relaxations"]),
-                "row": ("overset.min_density_ratio", scene["stability.overset_density_ratios"]),
-                "fixed": {"run.end_time": scene["stability.overset_orbit_fraction"] * scene.jeffery_period},
-                "note": f"Each run: {scene['stability.overset_orbit_fraction']:g} Jeffery periods of a free body; "
-                        f"divergence is detected as a body spin above {SPIN_LIMIT} x the shear rate, NaN, or a "
-                        "floating-point exception of the solver. Spin noise: rms step-to-step scatter of the body's "
-                        "spin (white-noise estimate from second differences)."}

@@ -466,3 +466,34 @@ def test_sph_migration_killed_part_way_resumes_from_its_checkpoint_to_the_same_r
     # noise of the lateral position (about 3 mm/s x 6 us = 20 nm), the streamwise velocity within 2%
     np.testing.assert_allclose(resumed[-1, 1:4], reference[-1, 1:4], atol=0.02e-6)
     np.testing.assert_allclose(resumed[-1, 4], reference[-1, 4], rtol=0.02)
+
+
+# the migration sphere released at rest on the duct's centre at Re = 1 (ten times the viscosity, the
+# same flow speed): its velocity relaxes in (rho_p / rho + 1/2) 2 a^2 / (9 nu K) ~ 0.5 us at the
+# overset density floor of 10, so the run needs only 6 us, and it drifts ~ V tau ~ 0.5 um in the frame
+OVERSET_DUCT = ["particle.center=[8e-6,12e-6,6e-6]", "migration.release=rest", "flow.reynolds=1",
+                "fluid.viscosity=1e-2", "overset.cells_across=16", "overset.margin=1.5e-6",
+                "migration.stop=end_time", "run.end_time=6e-6", "migration.focus_window=3e-6",
+                "migration.sample_interval=2e-7", "compare.methods=['overset']"]
+
+
+def test_overset_sphere_released_at_rest_in_the_duct_takes_up_faxens_velocity(tmp_path):
+    """A tiny real overset duct run (frame moving at Faxen's velocity V, all six degrees of freedom
+    free), the frame changed at 3 us (past the start-up overshoot): the sphere starts at rest, accelerates to within 1% of
+    Faxen's velocity (the mesh's held sphere there moves at 1.0012 x it, docs/migration.md) through
+    the frame changes, stays on the centre (no lift, no spin by symmetry) and its x in the channel's
+    frame is its velocity's integral."""
+    scene = load("migration_sphere.toml", *OVERSET_DUCT, "migration.checkpoint_interval=3e-6")
+    record, result = run_method(scene, "overset", tmp_path, 2)
+    assert len(record.diagnostics["frames_m_s"]) >= 2
+    assert record.status == "ok", record.message
+    rows = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    t, centre, vx = rows[:, 0], rows[:, 1:4], rows[:, 4]
+    faxen = scene.undisturbed(scene["particle.center"])[0]
+    assert abs(vx[0]) < 0.01 * faxen                        # released at rest (the first sample is after one step)
+    late = t > 4e-6          # past the start's overshoot (1.35 x at 0.7 us: the explicit coupling)
+    assert np.mean(vx[late]) == pytest.approx(faxen, rel=0.01)          # without the body force on it: -2.6%
+    assert np.all(np.abs(centre[:, 1:] - centre[0, 1:]) < 0.02e-6)     # no lateral motion on the centre
+    assert np.all(np.abs(rows[late, 10:13]) < 1e-3 * scene.mean_shear_rate)  # no spin
+    assert (centre[-1, 0] - centre[0, 0]) == pytest.approx(np.trapezoid(vx, t), rel=0.02)
+    assert record.diagnostics["density_ratio"] == 10 and result["final_mode"] == "sphere"

@@ -168,6 +168,20 @@ def test_bad_migration_scenes_are_refused_in_one_line_before_any_engine(setting,
     assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
 
 
+@pytest.mark.parametrize("settings, name, why", [
+    (["particle.center=[8e-6,12e-6,9.0e-6]"], "particle.center", "within 1 background cell of a wall along channel.height"),
+    (["particle.axis=[0,1,0]"], "particle.axis", "along the flow"),
+    (["channel.length=6e-6", "particle.center=[3e-6,12e-6,6.9e-6]"], "channel.length", "needs a periodic length"),
+])
+def test_an_overset_duct_component_that_would_reach_a_wall_or_itself_is_refused(settings, name, why, capsys):
+    """The overset component (a spheroidal shell 3 background cells about the particle) must stay a
+    cell clear of the walls and fit the periodic length: refused in one line before any engine."""
+    sets = [arg for setting in settings for arg in ("--set", setting)]
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "overset", "--plan", *sets]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
+
+
 @pytest.mark.parametrize("scene, setting", [("duct.toml", "fluid.viscosity=1e9"), ("lift_sphere.toml", "fluid.density=1.0"),
                                             ("jeffery_l2.toml", "flow.shear_rate=1e12"),
                                             ("migration_sphere.toml", "fluid.viscosity=1e9")])

@@ -13,7 +13,7 @@ from comparison import lift  # noqa: F401
 from comparison import migration  # noqa: F401
 from core import engine as _engine
 from core import scene as _scene
-from foam_cases import case as _foam, overset as _overset  # noqa: F401  (engines register themselves)
+from foam_cases import case as _foam  # noqa: F401  (the engines register themselves)
 from sph_case import case as _sph  # noqa: F401
 
 ENGINES = _engine.ENGINES
