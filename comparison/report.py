@@ -63,4 +63,6 @@ def notes(rec: dict) -> str:
         parts.append(f"steady {d['steady']}")
     if "density_ratio" in d:
         parts.append(f"body density ratio {d['density_ratio']:g}")
+    if "caveat" in d:                       # an engine's measured limit for this observable
+        parts.append(d["caveat"])
     return "; ".join(parts)

@@ -43,6 +43,8 @@ from meshes import spheroid
 
 REPORTS = 20                # progress lines over a run
 RETURN_FRAMES = 4           # a new frame brings the body's x drift back over this many frames
+CAVEAT = ("not a reference for the lateral motion: at 24 cells across the free sphere migrated at a third "
+          "of the lift map's speed and a held one's lift oscillated about zero (docs/migration.md)")
 
 
 def frame_velocity(scene) -> float:
@@ -218,7 +220,7 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
     frames, x_room = Frames(plan["frame_velocity_m_s"]), plan["x_drift_allowed_m"]
     record = RunRecord(method="overset", ranks=np_ranks, files={"case": "case"})
     record.diagnostics.update(plan, relaxation=scene["overset.relaxation"],
-                              outer_correctors=scene["overset.outer_correctors"])
+                              outer_correctors=scene["overset.outer_correctors"], caveat=CAVEAT)
     rate, dt_sample = scene.mean_shear_rate, scene.sample_interval
     semi_axes = scene["particle.semi_axes"]
     room = overset.CLEARANCE_CELLS * overset.background_cell(scene)
