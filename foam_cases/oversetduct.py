@@ -226,7 +226,7 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
     room = overset.CLEARANCE_CELLS * overset.background_cell(scene)
     motion = overset.MotionReader()
     samples = []                                     # indices into motion's rows
-    state = {"stop": None, "reported": 0, "read": 0}
+    state = {"stop": None, "reported": 0, "read": 0, "judged": 0}
     start = time.perf_counter()
 
     def series(rows) -> dict:
@@ -253,7 +253,6 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
         symptom = overset.divergence(motion.rate, rate)
         if symptom or not np.all(np.isfinite(motion.centre[-1])):
             raise Unstable(f"{symptom or 'body position not finite: divergence detected'} at t = {motion.t[-1]:.3g} s")
-        now = series(samples)
         here, axis = motion.centre[-1], motion.axis[-1]
         ext = particle_extents(semi_axes, axis)
         gap = min(here[1] - ext[1], scene["channel.width"] - here[1] - ext[1],
@@ -267,8 +266,11 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print):
         elif abs(drift) > x_room:
             stop(f"stopped: the component reached the periodic boundary at t = {motion.t[-1] * 1e6:.1f} us (drift "
                  f"{drift * 1e6:+.2f} um in the frame moving at {frames.v:.4g} m/s)")
-        elif len(now["t"]) > 2 and scene.focused(now["t"], now["centre"]):
-            stop("focused")
+        elif len(samples) > max(2, state["judged"]):        # the criterion only on new samples
+            state["judged"] = len(samples)
+            now = series(samples)
+            if scene.focused(now["t"], now["centre"]):
+                stop("focused")
         if motion.t[-1] >= (state["reported"] + 1) * scene.end_time / REPORTS:
             state["reported"] = int(motion.t[-1] * REPORTS / scene.end_time)
             say(f"overset: t = {motion.t[-1] * 1e6:8.2f} us ({motion.t[-1] / scene.end_time:4.0%} of end_time), "
