@@ -118,9 +118,10 @@ class Migration(Duct, kind="migration"):
         both (the slow migration along the long side must meet the same drift per window)."""
         return self.short_side / 2, self.short_side / 2
 
-    def wall_gaps(self, semi_axes, centre) -> list[float]:
-        """Gaps between the released particle and the four walls (y low, y high, z low, z high) [m]."""
-        ext = particle_extents(semi_axes, self["particle.axis"])
+    def wall_gaps(self, semi_axes, centre, axis=None) -> list[float]:
+        """Gaps between the particle (its axis the released one's if None) and the four walls (y low,
+        y high, z low, z high) [m]."""
+        ext = particle_extents(semi_axes, self["particle.axis"] if axis is None else axis)
         return [centre[1] - ext[1], self["channel.width"] - centre[1] - ext[1],
                 centre[2] - ext[2], self["channel.height"] - centre[2] - ext[2]]
 

@@ -129,6 +129,8 @@ class Foam(Engine, method="foam"):
         "foam.residual": key("float", 1e-8, "steady when the Ux initial residual of a step is below this (sets the "
                              "number of implicit steps)", positive),
         "foam.max_steps": key("int", 50, "limit on the implicit time steps", positive),
+        "foam.orbit_orientations": key("int", 6, "migration: orientations over a half turn at each lift-map point of "
+                                       "a tumbling prolate", (lambda v: v >= 4, ">= 4")),
         "foam.map_positions": key("vector", [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6], "migration: the lift map's held "
                                   "positions, fractions of each half-side from the centre (along the release's "
                                   "symmetry line, or a grid over its quadrant)",
@@ -153,17 +155,19 @@ class Foam(Engine, method="foam"):
             self._check_map(scene)
 
     def _check_map(self, scene) -> None:
-        """The lift map's route: a fixed orientation (a sphere, or a prolate logrolling on its line),
-        the release inside the map, every map point clear of the walls by two coarse surface cells."""
+        """The lift map's route: a sphere, or a prolate on a symmetry line logrolling (its axis along
+        the line's vorticity) or tumbling (its axis in the plane of the flow and the line); the
+        release inside the map, every map point clear of the walls by two coarse surface cells in
+        every orientation it is held at."""
         where = liftmap.layout(scene)
         a, b, _ = scene["particle.semi_axes"]
         axis = np.abs(np.asarray(scene["particle.axis"], float)) / np.linalg.norm(scene["particle.axis"])
         logrolling = where["line"] is not None and axis[where["spin_axes"][0]] > 1 - 1e-9
-        if a != b and not logrolling:
-            raise SceneError([f"particle.axis = {scene['particle.axis']!r}: the lift map holds the particle at a "
-                              "fixed orientation; a spheroid that tumbles or kayaks needs its orbit average (not "
-                              "built), allowed: a sphere, or a prolate released on a symmetry line with its axis "
-                              "along that line's vorticity"])
+        if a != b and not (logrolling or where["tumbles"]):
+            raise SceneError([f"particle.axis = {scene['particle.axis']!r}: the lift map holds a spheroid "
+                              "logrolling or tumbling on a symmetry line (a kayaking orbit, or one off the lines, "
+                              "is not built), allowed: a release on a line with the axis along its vorticity or "
+                              "in the plane of the flow and the line"])
         half = np.array(scene.sizes) / 2
         offset = np.abs(np.asarray(scene["particle.center"]) - half)[where["axes"]] / half[where["axes"]]
         reach = scene["foam.map_positions"][-1]
@@ -172,8 +176,9 @@ class Foam(Engine, method="foam"):
                               f"{offset.max():.3g} of the half-side, outside the map, allowed: a last position "
                               f">= {offset.max():.3g}"])
         coarse = lift.coarse_surface_cell(scene)
+        reaches = [axis for _, axis in liftmap.orientations(scene, where)]
         for centre in liftmap.points(scene, where):
-            gap = min(scene.wall_gaps(scene["particle.semi_axes"], centre))
+            gap = min(min(scene.wall_gaps(scene["particle.semi_axes"], centre, turned)) for turned in reaches)
             if gap < 2 * coarse:
                 where_um = ", ".join(f"{v * 1e6:.4g}" for v in centre[1:])
                 raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: at (y, z) = ({where_um}) um "
@@ -186,7 +191,7 @@ class Foam(Engine, method="foam"):
         if scene.observable != "trajectory":
             return None
         where = liftmap.layout(scene)
-        n = len(liftmap.points(scene, where))
+        n = len(liftmap.points(scene, where)) * len(liftmap.orientations(scene, where))
         return {"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant", "map_points": n,
                 "meshes": f"{lift.coarse_cells(scene)} and {scene['foam.cells_across']} cells across",
                 "held_solves_about": 2 * n * (3 + len(where["axes"]))}

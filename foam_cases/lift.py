@@ -46,11 +46,12 @@ def coarse_surface_cell(scene) -> float:
     return scene.short_side / coarse_cells(scene) / 2 ** scene["foam.surface_level"]
 
 
-def write_case(scene, case_dir: Path, across: int, np_ranks: int, centre) -> None:
-    """The duct with `across` background cells across its short side and the particle at `centre`,
-    restarting each solve from the last, and the scene's body force."""
+def write_case(scene, case_dir: Path, across: int, np_ranks: int, centre, axis=None) -> None:
+    """The duct with `across` background cells across its short side and the particle at `centre`
+    with its major axis along `axis` (the scene's if None), restarting each solve from the last,
+    and the scene's body force."""
     quasistatic.write_body_case(TEMPLATE, scene, case_dir, scene.short_side * units.LENGTH / across,
-                                scene["particle.axis"], np_ranks, centre)
+                                scene["particle.axis"] if axis is None else axis, np_ranks, centre)
     FoamFile(case_dir / "system/controlDict")["startFrom"] = "latestTime"
     FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
         [[scene.body_force, 0.0, 0.0], 0.0]
@@ -152,10 +153,11 @@ def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, j
 
 
 def hold(scene, case_dir: Path, across: int, centre, spin_axes: list[int], np_ranks: int,
-         guess: np.ndarray, jacobian: np.ndarray | None, say) -> tuple[dict, Solver]:
-    """Mesh the duct with the particle held at `centre` and find its free motion: the mesh's
-    result (force, torque, U_p, spin, residual, Jacobian, cost) and its solver, for further solves."""
-    write_case(scene, case_dir, across, np_ranks, centre)
+         guess: np.ndarray, jacobian: np.ndarray | None, say, axis=None) -> tuple[dict, Solver]:
+    """Mesh the duct with the particle held at `centre` (its axis along `axis`, the scene's if None)
+    and find its free motion: the mesh's result (force, torque, U_p, spin, residual, Jacobian,
+    cost) and its solver, for further solves."""
+    write_case(scene, case_dir, across, np_ranks, centre, axis)
     quality = quasistatic.mesh(case_dir)
     if not quality["geometry_ok"]:
         raise Failed(f"checkMesh failed with {across} cells across (see {case_dir}/log.checkMesh)")

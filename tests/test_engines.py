@@ -405,6 +405,30 @@ def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_pat
     assert abs(record.diagnostics["final_mesh_change_m"][1]) < 0.1 * 6e-6      # the two meshes' ends
 
 
+def test_foam_lift_map_of_a_tumbling_prolate_turns_it_at_jefferys_rate_and_keeps_the_mirror_symmetry(tmp_path):
+    """A lambda = 2 prolate released along the flow on the z line tumbles: each map point held at four
+    orientations over a half turn on the lift test's coarse mesh. On the centre the lift is odd in
+    the orientation (zero along and across the flow, opposite at 45 and 135 deg); every orientation
+    moves along the flow within 3% of the undisturbed velocity; the integrated orbit tumbles with a
+    period within 20% of Jeffery's at the local shear (the walls are a particle length away)."""
+    scene = load("migration_sphere.toml", *LIFT_MESH, "particle.semi_axes=[2.4e-6, 1.2e-6, 1.2e-6]",
+                 "foam.map_positions=[0.0, 0.2, 0.4]", "foam.orbit_orientations=4", "compare.methods=['foam']")
+    record, result = run_method(scene, "foam", tmp_path, 2)
+    assert record.status == "ok", record.message
+    rows = [r for r in csv.DictReader(open(tmp_path / "lift_map.csv")) if r["mesh"] == "n8"]
+    assert [float(r["phi_deg"]) for r in rows[:4]] == [0, 45, 90, 135] and len(rows) == 12
+    centre = [float(r["lateral_force_N"]) for r in rows[:4]]
+    assert abs(centre[0]) < 0.05 * abs(centre[1]) and abs(centre[2]) < 0.05 * abs(centre[1])
+    assert centre[3] == pytest.approx(-centre[1], rel=0.1)
+    for r in rows:
+        expected = scene.undisturbed([8e-6, float(r["y_m"]), float(r["z_m"])])[0]
+        assert float(r["u_p_m_s"]) == pytest.approx(expected, rel=0.03)
+    assert result["final_mode"] == "tumbling" and result["half_orbits"] >= 4
+    assert 0.8 < result["final_orbit"]["ratio"]["period_s"] < 1.2
+    averages = record.diagnostics["orbit_averages"]["n8"]
+    assert averages[0]["half_turn_s"] is None or averages[0]["half_turn_s"] > 10 * averages[2]["half_turn_s"]
+
+
 # --- a free sphere released in the duct ---------------------------------------------------------
 # the sphere of scenes/migration_sphere.toml at 0.15 of the half-side, released at rest, in a box half as
 # long (27 280 atoms) for 0.7 of a decay time

@@ -182,6 +182,24 @@ def test_an_overset_duct_component_that_would_reach_a_wall_or_itself_is_refused(
     assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
 
 
+PROLATE = "particle.semi_axes=[2.4e-6,1.2e-6,1.2e-6]"
+
+
+@pytest.mark.parametrize("settings, name, why", [
+    ([PROLATE, "particle.axis=[1,1,0]"], "particle.axis", "a kayaking orbit"),
+    ([PROLATE, "particle.center=[8e-6,10e-6,6.9e-6]"], "particle.axis", "off the lines"),
+    ([PROLATE, "foam.map_positions=[0.0,0.2,0.6]"], "foam.map_positions", "(12, 9.6) um"),   # tumbling: a along z
+    (["foam.map_positions=[0.0,0.05,0.1]"], "foam.map_positions", "outside the map"),
+])
+def test_a_lift_map_it_cannot_hold_is_refused_in_one_line(settings, name, why, capsys):
+    """The lift map holds a sphere, or a prolate logrolling or tumbling on a symmetry line, at points
+    clear of the walls in every orientation it takes there, and covers the release."""
+    sets = [arg for setting in settings for arg in ("--set", setting)]
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "foam", "--plan", *sets]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
+
+
 @pytest.mark.parametrize("scene, setting", [("duct.toml", "fluid.viscosity=1e9"), ("lift_sphere.toml", "fluid.density=1.0"),
                                             ("jeffery_l2.toml", "flow.shear_rate=1e12"),
                                             ("migration_sphere.toml", "fluid.viscosity=1e9")])
@@ -272,7 +290,7 @@ def test_judge_and_report_of_a_synthetic_migration(tmp_path):
     assert [row["position"] for row in written] == [0.2] and written[0]["ratio"] > 0
 
 
-# --- the lift-map route (foam_cases/liftmap.py) on synthetic maps with a known trajectory ----------
+# --- the lift-map route (foam_cases/quasisteady.py) on synthetic maps with a known trajectory ----------
 # dq/dt = F(q) / R with F = c q (q*^2 - q^2), R constant: an odd cubic (the interpolating splines carry
 # it exactly), stable at +-q*; q^2 = q*^2 / (1 + (q*^2 / q0^2 - 1) exp(-2 c q*^2 t / R)).
 C, R, Q_STAR, U_P = 2e6, 3e-8, 2e-6, 0.9           # N/m^3, N s/m, m, m/s
@@ -288,44 +306,44 @@ def logistic(q0, t):
 
 def test_lift_map_trajectory_along_a_line_follows_the_exact_one_and_mirrors_the_other_side():
     """Held points on the lower side only (q <= 0): the mirrored spline gives the upper side too."""
-    from foam_cases import liftmap
+    from foam_cases import quasisteady
     q = -np.linspace(0, 4e-6, 6)[:, None]
     omega = np.column_stack([np.zeros(6), -1e4 * q[:, 0] / 1e-6, np.zeros(6)])
-    field = liftmap.LiftMap([2], q, cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
+    field = quasisteady.LiftMap([2], q, cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
     assert field.at([-1e-6])[0][0] == pytest.approx(cubic_force(-1e-6), rel=1e-9)
     assert field.at([1e-6])[0][0] == pytest.approx(cubic_force(1e-6), rel=1e-9)        # the mirror
     assert field.at([1e-6])[3][1] == pytest.approx(-1e4, rel=1e-9)                      # the spin odd
     tau = R / (2 * C * Q_STAR**2)
     for q0 in (0.5e-6, -0.5e-6):        # (an end time that is no whole number of samples)
-        path, why = liftmap.trajectory(field, [1e-5, 0.0, q0], 12.01 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+        path, why = quasisteady.trajectory(field, [1e-5, 0.0, q0], 12.01 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
         assert why == "run.end_time"
         np.testing.assert_allclose(path["centre"][:, 2], logistic(q0, path["t"]), atol=1e-4 * Q_STAR)
         np.testing.assert_allclose(path["centre"][:, 0], 1e-5 + U_P * path["t"], rtol=1e-9)
         assert path["centre"][-1, 2] == pytest.approx(np.sign(q0) * Q_STAR, rel=1e-3)
     # the criterion stops it; outward of an unstable map it leaves the map, said, not extrapolated
-    path, why = liftmap.trajectory(field, [0, 0, 0.5e-6], 12 * tau, tau / 50, lambda t, c: t[-1] > 3 * tau, [1, 0, 0])
+    path, why = quasisteady.trajectory(field, [0, 0, 0.5e-6], 12 * tau, tau / 50, lambda t, c: t[-1] > 3 * tau, [1, 0, 0])
     assert why == "focused" and 3 * tau < path["t"][-1] < 3.1 * tau
-    away = liftmap.LiftMap([2], q, -cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
-    path, why = liftmap.trajectory(away, [0, 0, 2.5e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+    away = quasisteady.LiftMap([2], q, -cubic_force(q), np.full((6, 1, 1), R), np.full(6, U_P), omega)
+    path, why = quasisteady.trajectory(away, [0, 0, 2.5e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
     assert why == "left the map" and abs(path["centre"][-1, 2]) <= 4e-6
 
 
 def test_lift_map_over_a_quadrant_mirrors_by_parity_and_integrates_both_directions():
     """A quadrant grid (y < 0, z > 0) of decoupled cubic lifts and a diagonal resistance: the
     particle goes to (-q*, q*/2) along the exact curves of each direction."""
-    from foam_cases import liftmap
+    from foam_cases import quasisteady
     fractions = np.linspace(0, 1, 6)
     q = np.array([(-6e-6 * fy, 3e-6 * fz) for fy in fractions for fz in fractions])
     force = np.column_stack([cubic_force(q[:, 0]), 8 * C * q[:, 1] * ((Q_STAR / 2)**2 - q[:, 1]**2)])
     resistance = np.tile(np.diag([R, 2 * R]), (len(q), 1, 1))
     omega = np.column_stack([np.zeros(len(q)), 1e9 * q[:, 1], -1e9 * q[:, 0]])
-    field = liftmap.LiftMap([1, 2], q, force, resistance, np.full(len(q), U_P), omega)
+    field = quasisteady.LiftMap([1, 2], q, force, resistance, np.full(len(q), U_P), omega)
     f, r, u, w = field.at([1e-6, -0.5e-6])                # the opposite quadrant, by parity
     assert f == pytest.approx([cubic_force(1e-6), 8 * C * -0.5e-6 * ((Q_STAR / 2)**2 - 0.25e-12)], rel=1e-6)
     assert w == pytest.approx([0.0, -500.0, -1e3], rel=1e-6) and u == pytest.approx(U_P)
     assert r == pytest.approx(np.diag([R, 2 * R]), rel=1e-6)
     tau = R / (2 * C * Q_STAR**2)
-    path, why = liftmap.trajectory(field, [0, -0.5e-6, 0.2e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
+    path, why = quasisteady.trajectory(field, [0, -0.5e-6, 0.2e-6], 12 * tau, tau / 50, lambda t, c: False, [1, 0, 0])
     np.testing.assert_allclose(path["centre"][:, 1], logistic(-0.5e-6, path["t"]), atol=1e-3 * Q_STAR)
     assert path["centre"][-1, 1:] == pytest.approx([-Q_STAR, Q_STAR / 2], rel=1e-3)
 
@@ -347,4 +365,55 @@ def test_lift_map_resume_reads_back_the_points_a_killed_run_finished(tmp_path):
     assert liftmap.resumes(tmp_path)
     found = {}
     rows = liftmap.solve_map(scene, tmp_path, 16, where, 1, found, lambda line: None, resume=True)
-    assert [r["lateral_force_N"][0] for r in rows] == pytest.approx([0.0, 1e-10, 2e-10]) and sorted(found) == [0, 1, 2]
+    assert [r["lateral_force_N"][0] for r in rows] == pytest.approx([0.0, 1e-10, 2e-10]) and sorted(found) == [(0, 0), (1, 0), (2, 0)]
+
+
+# A prolate tumbling on the z line: Jeffery's rate at the local shear G q (lambda = 3), a lift odd in q
+# that changes over the orbit (the cubic above x (1 + 0.5 cos 2 phi)): every field has one harmonic
+# in phi and is a cubic in q, so the map interpolates them exactly from six orientations.
+LAMBDA, G = 3.0, 4e10                              # aspect ratio, shear rate per metre from the centre [1/(m s)]
+
+
+def jeffery_rate(q, phi):
+    """omega_y of the tumbling prolate: half the vorticity (-G q / 2) x Jeffery's factor."""
+    return -0.5 * G * q * 2 * (LAMBDA**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (LAMBDA**2 + 1)
+
+
+def orbit_force(q, phi):
+    return cubic_force(q) * (1 + 0.5 * np.cos(2 * phi))
+
+
+def test_a_tumbling_map_interpolates_mirrors_and_carries_the_orbit_with_the_position():
+    from scipy.integrate import solve_ivp
+
+    from foam_cases import quasisteady
+    q = -np.linspace(0, 4e-6, 6)                    # the lower side only
+    phi = np.arange(6) * np.pi / 6
+    qq, pp = np.meshgrid(q, phi, indexing="ij")
+    field = quasisteady.OrbitLine(2, 1, q, phi, orbit_force(qq, pp), np.full(qq.shape, R), np.full(qq.shape, U_P),
+                                  jeffery_rate(qq, pp))
+    for q0, phi0 in ((-1.3e-6, 0.4), (2.1e-6, 2.0), (3.3e-6, -0.7)):      # the upper side by the mirror
+        force, resistance, u_p, rate = field.at([q0], phi0)
+        assert force == pytest.approx(orbit_force(q0, phi0), rel=1e-9)
+        assert rate == pytest.approx(jeffery_rate(q0, phi0), rel=1e-9)
+        assert resistance == pytest.approx(R) and u_p == pytest.approx(U_P)
+    # the dwell-weighted average over the orbit, and Jeffery's half turn pi (lambda + 1 / lambda) / shear
+    shear = G * 2e-6
+    average, half_turn = quasisteady.orbit_average(orbit_force(2e-6, phi), jeffery_rate(2e-6, phi))
+    assert half_turn == pytest.approx(np.pi * (LAMBDA + 1 / LAMBDA) / shear, rel=1e-9)
+    # <cos 2 phi> over a Jeffery orbit = (1 - lambda) / (1 + lambda): the axis dwells along the flow
+    assert average == pytest.approx(cubic_force(2e-6) * (1 + 0.5 * (1 - LAMBDA) / (1 + LAMBDA)), rel=1e-9)
+    assert quasisteady.orbit_average(np.ones(6), np.cos(phi)) is None           # it would stop turning
+
+    tau = R / (2 * C * Q_STAR**2)
+
+    def exact(_, s):
+        return [U_P, orbit_force(s[1], s[2]) / R, -jeffery_rate(s[1], s[2])]   # dphi/dt = -omega_y
+    path, why = quasisteady.trajectory(field, [0.0, 0.0, 0.5e-6], 4 * tau, tau / 200, lambda t, c: False, [1, 0, 0])
+    reference = solve_ivp(exact, (0, 4 * tau), [0.0, 0.5e-6, 0.0], t_eval=path["t"], rtol=1e-10, atol=1e-14)
+    assert why == "run.end_time"
+    np.testing.assert_allclose(path["centre"][:, 2], reference.y[1], atol=1e-4 * Q_STAR)
+    angle = np.arctan2(path["axis"][:, 2], path["axis"][:, 0])
+    np.testing.assert_allclose(np.cos(2 * angle), np.cos(2 * reference.y[2]), atol=2e-3)     # ~60 half turns
+    assert path["omega"][:, 1] == pytest.approx(jeffery_rate(reference.y[1], reference.y[2]), rel=2e-3, abs=1e-3)
+    assert reference.y[2][-1] > 4 * np.pi          # it turned at least twice (phi grows above the centre, where du/dz < 0)
