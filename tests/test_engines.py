@@ -407,26 +407,31 @@ def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_pat
 
 def test_foam_lift_map_of_a_tumbling_prolate_turns_it_at_jefferys_rate_and_keeps_the_mirror_symmetry(tmp_path):
     """A lambda = 2 prolate released along the flow on the z line tumbles: each map point held at four
-    orientations over a half turn on the lift test's coarse mesh. On the centre the lift is odd in
-    the orientation (zero along and across the flow, opposite at 45 and 135 deg); every orientation
-    moves along the flow within 3% of the undisturbed velocity; the integrated orbit tumbles with a
-    period within 20% of Jeffery's at the local shear (the walls are a particle length away)."""
+    orientations over a half turn on the lift test's coarse mesh. On the centre, where the shear
+    vanishes, the lift and the rate vanish but for the tilted orientations, whose rates are opposite
+    (the mirror the interpolation relies on); off it the rate across the flow is about lambda^2 x the
+    rate along it (Jeffery), U_p is within 6% of the undisturbed velocity, slowest across the flow;
+    the integrated orbit tumbles with a period within 10% of Jeffery's at the local shear."""
     scene = load("migration_sphere.toml", *LIFT_MESH, "particle.semi_axes=[2.4e-6, 1.2e-6, 1.2e-6]",
                  "foam.map_positions=[0.0, 0.2, 0.4]", "foam.orbit_orientations=4", "compare.methods=['foam']")
     record, result = run_method(scene, "foam", tmp_path, 2)
     assert record.status == "ok", record.message
     rows = [r for r in csv.DictReader(open(tmp_path / "lift_map.csv")) if r["mesh"] == "n8"]
     assert [float(r["phi_deg"]) for r in rows[:4]] == [0, 45, 90, 135] and len(rows) == 12
-    centre = [float(r["lateral_force_N"]) for r in rows[:4]]
-    assert abs(centre[0]) < 0.05 * abs(centre[1]) and abs(centre[2]) < 0.05 * abs(centre[1])
-    assert centre[3] == pytest.approx(-centre[1], rel=0.1)
+    force = np.array([float(r["lateral_force_N"]) for r in rows]).reshape(3, 4)
+    rate = np.array([float(r["omega_y"]) for r in rows]).reshape(3, 4)
+    assert np.abs(force[0]).max() < 0.02 * np.abs(force[1]).max()
+    assert rate[0, 1] == pytest.approx(-rate[0, 3], rel=0.05) and np.abs(rate[0, [0, 2]]).max() < 0.01 * abs(rate[1, 0])
+    assert rate[1:, 2] / rate[1:, 0] == pytest.approx([4, 4], rel=0.15)
     for r in rows:
         expected = scene.undisturbed([8e-6, float(r["y_m"]), float(r["z_m"])])[0]
-        assert float(r["u_p_m_s"]) == pytest.approx(expected, rel=0.03)
+        assert float(r["u_p_m_s"]) == pytest.approx(expected, rel=0.06)
+    u_p = np.array([float(r["u_p_m_s"]) for r in rows]).reshape(3, 4)
+    assert np.all(u_p[:, 2] < u_p[:, 0])
     assert result["final_mode"] == "tumbling" and result["half_orbits"] >= 4
-    assert 0.8 < result["final_orbit"]["ratio"]["period_s"] < 1.2
+    assert result["final_orbit"]["ratio"]["period_s"] == pytest.approx(1.0, abs=0.1)
     averages = record.diagnostics["orbit_averages"]["n8"]
-    assert averages[0]["half_turn_s"] is None or averages[0]["half_turn_s"] > 10 * averages[2]["half_turn_s"]
+    assert averages[1]["half_turn_s"] > averages[2]["half_turn_s"] > 0
 
 
 # --- a free sphere released in the duct ---------------------------------------------------------
