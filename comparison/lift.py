@@ -59,8 +59,9 @@ class Lift(Duct, kind="lift"):
         "lift.force_tolerance": key("float", 0.01, "lift, migration (the lift map): mesh iterations stop when the "
                                     "streamwise force and the torque / a are below this x rho U_max^2 a^4 / H^2",
                                     positive),
-        "bench.lift_position": key("float", 0.2, "bench, lift: the one position the bench refines",
-                                   (lambda v: -1 < v < 1, "in (-1, 1)")),
+        "bench.lift_positions": key("vector", [0.2], "bench, lift: the positions the bench refines (two or more "
+                                    "that bracket an equilibrium: also its grid convergence)",
+                                    (_positions_rule, "distinct values in (-1, 1)")),
     }
 
     def __init__(self, values, name, given):
@@ -324,35 +325,58 @@ class Lift(Duct, kind="lift"):
         fig.savefig(path, dpi=110)
         plt.close(fig)
 
-    # --- bench: the lift at one position against wall time -------------------------------------
-    error_name = "|C_L - C_L on the finest level| at the bench position"
+    # --- bench: the lift at its positions against wall time -------------------------------------
+    error_name = "|C_L - C_L on the finest level| at a bench position"
 
     def bench_scene(self):
-        return self.with_values({"lift.positions": [self["bench.lift_position"]]})
+        return self.with_values({"lift.positions": self["bench.lift_positions"]})
 
     def bench_row(self, record) -> dict:
-        return {"c_l": record.diagnostics.get("lift_coefficient"), "error": None}
+        return {"position": record.diagnostics.get("position"), "c_l": record.diagnostics.get("lift_coefficient"),
+                "error": None}
 
     def bench_convergence(self, rows: list[dict]) -> dict:
-        """Each method's GCI of C_L; the error of a level is its distance from the finest level's."""
+        """Each method's GCI of C_L at each position (the error of a level its distance from the
+        finest level's) and, where the positions bracket a stable equilibrium, the GCI of its
+        position (each level's crossing of C_L through zero)."""
         from comparison.bench import grid_convergence
 
-        out = {}
+        lift, equilibrium = {}, {}
         for method in dict.fromkeys(r["method"] for r in rows):
-            mine = sorted((r for r in rows if r["method"] == method and r.get("c_l") is not None),
-                          key=lambda r: r["resolution_m"])
-            for r in mine:
-                r["error"] = abs(r["c_l"] - mine[0]["c_l"]) or None
-            if len(mine) >= 2:
-                out[method] = grid_convergence([r["resolution_m"] for r in mine], [r["c_l"] for r in mine])
-        return {"lift_convergence": out}
+            mine = [r for r in rows if r["method"] == method and r.get("c_l") is not None]
+            for position in sorted({r["position"] for r in mine}):
+                level = sorted((r for r in mine if r["position"] == position), key=lambda r: r["resolution_m"])
+                for r in level:
+                    r["error"] = abs(r["c_l"] - level[0]["c_l"]) or None
+                if len(level) >= 2:
+                    lift.setdefault(method, {})[f"{position:+.3f}"] = grid_convergence(
+                        [r["resolution_m"] for r in level], [r["c_l"] for r in level])
+            crossings = {}
+            for length in sorted({r["resolution_m"] for r in mine}):
+                curve = [r for r in mine if r["resolution_m"] == length]
+                stable = [e for e in equilibria_of({"position": [r["position"] for r in curve],
+                                                    "c_l": [r["c_l"] for r in curve], "error": [0.0] * len(curve)})
+                          if e["stable"]]
+                if stable:
+                    crossings[length] = stable[0]["position"]
+            if len(crossings) >= 2:
+                equilibrium[method] = {**grid_convergence(list(crossings), list(crossings.values())),
+                                       "levels_m": list(crossings), "positions": list(crossings.values())}
+        return {"lift_convergence": lift, "equilibrium_convergence": equilibrium}
 
     def bench_text(self, convergence: dict, labels: dict) -> str:
-        text = f"<p>Error: {self.error_name} (position {self['bench.lift_position']:+.3f}).</p>"
-        for method, gci in convergence["lift_convergence"].items():
-            text += (f"<p>{labels[method]} C_L: order {gci['order']:.2f}, GCI {gci['gci']:.2%}, extrapolated "
-                     f"{gci['extrapolated']:+.4f}</p>" if gci["monotone"]
-                     else f"<p>{labels[method]} C_L: not monotone over the levels, no GCI.</p>")
+        text = f"<p>Error: {self.error_name} (positions {', '.join(f'{p:+.3f}' for p in self['bench.lift_positions'])}).</p>"
+        for method, by_position in convergence["lift_convergence"].items():
+            for position, gci in by_position.items():
+                text += (f"<p>{labels[method]} C_L at {position}: order {gci['order']:.2f}, GCI {gci['gci']:.2%}, "
+                         f"extrapolated {gci['extrapolated']:+.4f}</p>" if gci["monotone"]
+                         else f"<p>{labels[method]} C_L at {position}: not monotone over the levels, no GCI.</p>")
+        for method, gci in convergence["equilibrium_convergence"].items():
+            found = ", ".join(f"{p:.4f}" for p in gci["positions"])
+            text += (f"<p>{labels[method]} stable equilibrium (finest level first: {found}): order {gci['order']:.2f}, "
+                     f"GCI {gci['gci']:.2%}, extrapolated {gci['extrapolated']:.4f} of the half-side</p>"
+                     if gci["monotone"] else f"<p>{labels[method]} stable equilibrium ({found}): not monotone over the "
+                     "levels, no GCI.</p>")
         return text
 
 

@@ -108,3 +108,26 @@ def test_block_averaging_recovers_the_standard_error_of_correlated_samples():
     exact = math.sqrt((1 + phi) / (1 - phi)) * x.std() / math.sqrt(x.size)
     assert stats["standard_error"] == pytest.approx(exact, rel=0.3) and stats["correlation_factor"] > 3
     assert statistics.block_average(white[:10])["standard_error"] == math.inf
+
+
+def test_the_bench_of_a_bracket_gives_the_grid_convergence_of_the_equilibrium_itself():
+    """Three levels h, 3h/4, 9h/16 whose C_L line crosses zero at 0.6 + 2 h^2 (a second-order
+    equilibrium): each level's crossing, the observed order 2 and the extrapolated 0.6; the bench
+    runs one per level and position, and the stability sweep takes the first position alone."""
+    from xcheck import studies
+
+    scene = load("lift_prolate.toml", "bench.lift_positions=[0.55,0.6,0.65]", "compare.methods=['foam']",
+                 "bench.foam_cells_across=[12,16,21]")
+    runs = studies.bench_runs(scene)
+    assert len(runs) == 9 and {r[2]["lift.positions"][0] for r in runs} == {0.55, 0.6, 0.65}
+    assert len({r[1] for r in runs}) == 9                                  # each its own folder
+    swept = studies.stability_runs(load("lift_prolate.toml", "bench.lift_positions=[0.55,0.6,0.65]"))
+    assert swept and all(run[4]["lift.positions"] == [0.55] for run in swept)
+    rows = []
+    for h in (0.1, 0.075, 0.05625):
+        crossing = 0.6 + 2 * h**2
+        rows += [{"method": "foam", "resolution_m": h, "position": p, "c_l": 10 * (crossing - p)} for p in (0.55, 0.6, 0.65)]
+    found = scene.bench_convergence(rows)["equilibrium_convergence"]["foam"]
+    assert found["positions"] == pytest.approx([0.6 + 2 * h**2 for h in (0.05625, 0.075, 0.1)])
+    assert found["order"] == pytest.approx(2.0, rel=1e-6) and found["extrapolated"] == pytest.approx(0.6, rel=1e-9)
+    assert "stable equilibrium" in scene.bench_text(scene.bench_convergence(rows), {"foam": "OpenFOAM"})

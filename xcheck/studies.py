@@ -137,11 +137,14 @@ def compare(scene, run_dir: Path, np_ranks: int = 1, resume: bool = False) -> di
 
 
 def bench_runs(scene) -> list[tuple[str, str, object, float]]:
-    """(method, level label, scene of that level, resolution length [m]) of every bench run."""
+    """(method, run label, scene of that run, resolution length [m]) of every bench run: each level
+    of each method, and each case of a bench scene made of cases (a lift line's positions)."""
     base = scene.bench_scene()
-    return [(method, label, base.with_values(overrides), length)
+    cases = base.cases() or [("", {})]
+    return [(method, label + (f"-{case}" if case else ""), base.with_values({**overrides, **values}), length)
             for method in scene["compare.methods"]
-            for label, overrides, length in ENGINES[method].bench_levels(base)]
+            for label, overrides, length in ENGINES[method].bench_levels(base)
+            for case, values in cases]
 
 
 def bench(scene, run_dir: Path, np_ranks: int = 1) -> dict:
@@ -159,7 +162,9 @@ def bench(scene, run_dir: Path, np_ranks: int = 1) -> dict:
 
 def stability_runs(scene) -> list[tuple[str, dict, float, float, object]]:
     """(method, sweep, column value, row value, scene) of every run of the methods' sweeps."""
-    runs, base = [], scene.bench_scene()           # a lift line: its bench position only
+    base = scene.bench_scene()
+    base = base.with_values(base.cases()[0][1]) if base.cases() else base      # a lift line: its first bench position
+    runs = []
     for method in scene["compare.methods"]:
         sweep = ENGINES[method].stability_sweep(base)
         if sweep:
