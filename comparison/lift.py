@@ -1,8 +1,11 @@
 """Scenario `lift`: a rigid particle held at a cross-section position in body-force-driven duct flow.
 
 The duct of `duct` (walls at y and z, periodic in x, the same body force) with a sphere or a
-logrolling prolate held at one position, free along the flow and in rotation so that its
-streamwise force and its torque vanish; what is left across the flow is the inertial lift.
+prolate held at one position, free along the flow and in rotation so that its streamwise force
+and its torque vanish; what is left across the flow is the inertial lift. A prolate logrolls
+(its axis along the line's vorticity) or tumbles (its axis at right angles to it: the mesh holds
+it at orientations over its quasi-steady orbit and averages the lift by dwell time; SPH refuses
+it, its held average would need whole orbits).
 Positions lie on one symmetry line of the section (`lift.line` z: the vertical line through the
 lateral centre, between the long walls of a wide duct; y: the horizontal line through the
 vertical centre), as fractions of that half-side from the centre, positive towards the upper
@@ -88,8 +91,16 @@ class Lift(Duct, kind="lift"):
         c[self.line_axis] += fraction * self.half_side
         return c
 
+    @property
+    def tumbles(self) -> bool:
+        """A prolate with its axis in the plane of the flow and the line: it turns through the line."""
+        a, b, _ = self["particle.semi_axes"]
+        return a > b and abs(self["particle.axis"][self.spin_axis]) <= 1e-9 * np.linalg.norm(self["particle.axis"])
+
     def reach(self) -> float:
-        """The particle's half-extent along the line."""
+        """The particle's half-extent along the line (a tumbling one's semi-major axis)."""
+        if self.tumbles:
+            return self["particle.semi_axes"][0]
         return particle_extents(self["particle.semi_axes"], self["particle.axis"])[self.line_axis]
 
     def wall_gap(self, fraction: float) -> float:
@@ -125,10 +136,10 @@ class Lift(Duct, kind="lift"):
                     "flow.kind = 'lift', allowed: leave it out"]
         a, b, _ = self["particle.semi_axes"]
         axis = np.asarray(self["particle.axis"]) / np.linalg.norm(self["particle.axis"])
-        if a > b and not np.allclose(np.abs(axis), VORTICITY_AXIS[self["lift.line"]]):
+        if a > b and not (np.allclose(np.abs(axis), VORTICITY_AXIS[self["lift.line"]]) or self.tumbles):
             return [f"particle.axis = {self['particle.axis']!r}: a prolate on lift.line = {self['lift.line']!r} is "
-                    f"held logrolling, allowed: {VORTICITY_AXIS[self['lift.line']]!r} (the vorticity axis; tumbling "
-                    "is not built yet)"]
+                    f"held logrolling or tumbling, allowed: {VORTICITY_AXIS[self['lift.line']]!r} (the vorticity "
+                    "axis) or an axis at right angles to it (a kayaking orbit is not built)"]
         touching = self.refuse_closer_than(0.0, "zero (the particle would cut the wall)")
         return touching or super(Duct, self).rules()
 

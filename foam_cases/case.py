@@ -176,7 +176,7 @@ class Foam(Engine, method="foam"):
                               f"{offset.max():.3g} of the half-side, outside the map, allowed: a last position "
                               f">= {offset.max():.3g}"])
         coarse = lift.coarse_surface_cell(scene)
-        reaches = [axis for _, axis in liftmap.orientations(scene, where)]
+        reaches = [axis for _, axis in lift.orientations(scene, where)]
         for centre in liftmap.points(scene, where):
             gap = min(min(scene.wall_gaps(scene["particle.semi_axes"], centre, turned)) for turned in reaches)
             if gap < 2 * coarse:
@@ -191,7 +191,7 @@ class Foam(Engine, method="foam"):
         if scene.observable != "trajectory":
             return None
         where = liftmap.layout(scene)
-        n = len(liftmap.points(scene, where)) * len(liftmap.orientations(scene, where))
+        n = len(liftmap.points(scene, where)) * len(lift.orientations(scene, where))
         return {"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant", "map_points": n,
                 "meshes": f"{lift.coarse_cells(scene)} and {scene['foam.cells_across']} cells across",
                 "held_solves_about": 2 * n * (3 + len(where["axes"]))}

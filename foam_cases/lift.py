@@ -26,7 +26,7 @@ from foamlib import FoamFile
 
 from core import units
 from core.record import Failed, RunRecord, outcome
-from foam_cases import quasistatic
+from foam_cases import quasistatic, quasisteady
 from foam_cases.openfoam import stage
 
 TEMPLATE = Path(__file__).with_name("lift")
@@ -55,6 +55,30 @@ def write_case(scene, case_dir: Path, across: int, np_ranks: int, centre, axis=N
     FoamFile(case_dir / "system/controlDict")["startFrom"] = "latestTime"
     FoamFile(case_dir / "constant/fvOptions")["bodyForce", "injectionRateSuSp", "U"] = \
         [[scene.body_force, 0.0, 0.0], 0.0]
+
+
+def orientations(scene, where: dict) -> list[tuple[float | None, np.ndarray]]:
+    """The held orientations at each point: (phi, major axis); the scene's axis alone (phi None)
+    unless the particle tumbles, then phi_j = j pi / N from x towards the line's axis."""
+    if not where["tumbles"]:
+        axis = np.asarray(scene["particle.axis"], float)
+        return [(None, axis / np.linalg.norm(axis))]
+    out = []
+    for j in range(scene["foam.orbit_orientations"]):
+        phi, axis = j * np.pi / scene["foam.orbit_orientations"], np.zeros(3)
+        axis[0], axis[where["line"]] = np.cos(phi), np.sin(phi)
+        out.append((phi, axis))
+    return out
+
+
+def jeffery_spin(scene, where: dict, spin: np.ndarray, phi: float | None) -> np.ndarray:
+    """The undisturbed spin along spin_axes of the particle at phi: half the vorticity for a fixed
+    orientation, Jeffery's rate 2 (lambda^2 sin^2 phi + cos^2 phi) / (lambda^2 + 1) x that when it tumbles."""
+    spin = spin[where["spin_axes"]]
+    if phi is None:
+        return spin
+    lam2 = scene.aspect_ratio ** 2
+    return spin * 2 * (lam2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (lam2 + 1)
 
 
 def latest_time(case_dir: Path) -> str:
@@ -172,25 +196,64 @@ def hold(scene, case_dir: Path, across: int, centre, spin_axes: list[int], np_ra
 
 
 def run_lift(scene, run_dir: Path, np_ranks: int = 1, say=print):
-    """The lift at the scene's one position on two meshes; (RunRecord, lift observable)."""
+    """The lift at the scene's one position on two meshes; (RunRecord, lift observable). A tumbling
+    prolate is held at foam.orbit_orientations orientations over a half turn, each free along the
+    flow and in its spin; its lift is their average over the quasi-steady orbit, each orientation
+    weighted by its dwell time (quasisteady.orbit_average), or the lift at its release
+    orientation where it would not turn (on the centre, no shear)."""
     record = RunRecord(method="foam", ranks=np_ranks)
     centre, k = scene["particle.center"], scene.spin_axis
+    where = {"tumbles": scene.tumbles, "line": scene.line_axis, "spin_axes": [k]}
     velocity, spin = scene.undisturbed(centre)
-    guess, jacobian, found = np.array([velocity, spin[k]]), None, {}
-    raw = None
+    turns = orientations(scene, where)
+    found, lags, meshes, raw = {}, {}, {}, None
     with outcome(record):
         for across in (coarse_cells(scene), scene["foam.cells_across"]):
-            result, solve = hold(scene, run_dir / f"n{across}", across, centre, [k], np_ranks, guess, jacobian, say)
-            guess, jacobian = result.pop("state"), result.pop("jacobian")
-            result["omega_rad_s"] = result["omega_rad_s"][k]
-            found[across] = result
-            say(f"foam: {across} cells across: lift {result['force_N'][scene.line_axis] * 1e9:+.5f} nN, U_p = "
-                f"{guess[0]:.5g} m/s (undisturbed {velocity:.5g}), omega = {guess[1]:.5g} rad/s, {solve.solves} solves")
+            held = []
+            for j, (phi, axis) in enumerate(turns):
+                undisturbed = np.array([velocity, *jeffery_spin(scene, where, spin, phi)])
+                if across != coarse_cells(scene):          # the fine mesh: from the coarse mesh's solution
+                    guess, jacobian = found[(coarse_cells(scene), j)]
+                elif j == 0:
+                    guess, jacobian = undisturbed, None
+                else:                                     # the previous orientation's lag and Jacobian
+                    guess, jacobian = undisturbed + lags[j - 1], found[(across, j - 1)][1]
+                folder = run_dir / (f"n{across}" + ("" if phi is None else f"-phi{np.degrees(phi):05.1f}"))
+                result, solve = hold(scene, folder, across, centre, [k], np_ranks, guess, jacobian, say, axis)
+                found[(across, j)] = (result["state"], result.pop("jacobian"))
+                lags[j] = result.pop("state") - undisturbed
+                result.update(omega_rad_s=result["omega_rad_s"][k], phi_rad=phi)
+                held.append(result)
+                say(f"foam: {across} cells across{'' if phi is None else f', phi {np.degrees(phi):.1f} deg'}: lift "
+                    f"{result['force_N'][scene.line_axis] * 1e9:+.5f} nN, U_p = {result['u_p_m_s']:.5g} m/s (undisturbed "
+                    f"{velocity:.5g}), omega = {result['omega_rad_s']:.5g} rad/s, {solve.solves} solves")
+            meshes[across], found[across] = held, orbit(held, scene["particle.axis"], scene.line_axis)
         coarse, best = found[coarse_cells(scene)], found[scene["foam.cells_across"]]
-        record.counts = {"cells": best["cells"], "solves": coarse["solves"] + best["solves"]}
-        record.diagnostics.update({"meshes": {f"n{k}": v for k, v in found.items()},
+        fine = meshes[scene["foam.cells_across"]]
+        record.counts = {"cells": max(h["cells"] for h in fine),
+                         "solves": sum(h["solves"] for held in meshes.values() for h in held)}
+        record.diagnostics.update({"meshes": {f"n{n}": found[n] for n in meshes},
                                    "surface_level": scene["foam.surface_level"],
-                                   "zero_drag_residual": best["residual"][0], "zero_torque_residual": best["residual"][1]})
+                                   "zero_drag_residual": max((h["residual"][0] for h in fine), key=abs),
+                                   "zero_torque_residual": max((h["residual"][1] for h in fine), key=abs)})
         raw = {"force": best["force_N"], "force_error": abs(best["force_N"] - coarse["force_N"])[scene.line_axis],
                "uncertainty": f"mesh: change from {coarse_cells(scene)} cells across"}
     return record, raw
+
+
+def orbit(held: list[dict], release, line: int) -> dict:
+    """One mesh's lift of the particle held at its orientations: the one orientation's, or the
+    average over the quasi-steady orbit (each by its dwell time) with the half-turn time; where it
+    would not turn, the held orientation nearest its release axis."""
+    if len(held) == 1:
+        return held[0]
+    rates = [h["omega_rad_s"] for h in held]
+    averages = [quasisteady.orbit_average([h["force_N"][i] for h in held], rates) for i in range(3)]
+    if averages[0] is None:
+        angle = np.arctan2(release[line], release[0]) % np.pi
+        nearest = min(held, key=lambda h: min(abs(h["phi_rad"] - angle), np.pi - abs(h["phi_rad"] - angle)))
+        return {**nearest, "held": held, "orbit": "does not turn: the lift at the orientation nearest the release"}
+    return {"force_N": np.array([v for v, _ in averages]), "half_turn_s": averages[0][1],
+            "u_p_m_s": quasisteady.orbit_average([h["u_p_m_s"] for h in held], rates)[0],
+            "omega_rad_s": float(np.sign(rates[0]) * np.pi / averages[0][1]),        # the mean rate
+            "orbit": "average over the quasi-steady orbit", "held": held}

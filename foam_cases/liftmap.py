@@ -72,30 +72,6 @@ def points(scene, where: dict) -> list[np.ndarray]:
     return out
 
 
-def orientations(scene, where: dict) -> list[tuple[float | None, np.ndarray]]:
-    """The held orientations at each point: (phi, major axis); the scene's axis alone (phi None)
-    unless the particle tumbles, then phi_j = j pi / N from x towards the line's axis."""
-    if not where["tumbles"]:
-        axis = np.asarray(scene["particle.axis"], float)
-        return [(None, axis / np.linalg.norm(axis))]
-    out = []
-    for j in range(scene["foam.orbit_orientations"]):
-        phi, axis = j * np.pi / scene["foam.orbit_orientations"], np.zeros(3)
-        axis[0], axis[where["line"]] = np.cos(phi), np.sin(phi)
-        out.append((phi, axis))
-    return out
-
-
-def jeffery_spin(scene, where: dict, spin: np.ndarray, phi: float | None) -> np.ndarray:
-    """The undisturbed spin along spin_axes of the particle at phi: half the vorticity for a fixed
-    orientation, Jeffery's rate 2 (lambda^2 sin^2 phi + cos^2 phi) / (lambda^2 + 1) x that when it tumbles."""
-    spin = spin[where["spin_axes"]]
-    if phi is None:
-        return spin
-    lam2 = scene.aspect_ratio ** 2
-    return spin * 2 * (lam2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (lam2 + 1)
-
-
 # --- the mesh runs --------------------------------------------------------------------------------
 def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, found: dict, say,
               resume: bool = False) -> list[dict]:
@@ -106,11 +82,11 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
     kept in its case folder (point.json); with `resume`, one that has it is read back, not solved."""
     rows, step, lags = [], MOBILITY_STEP * scene.u_max, {}
     mid = np.array(scene.sizes) / 2
-    held, turns = points(scene, where), orientations(scene, where)
+    held, turns = points(scene, where), lift.orientations(scene, where)
     for n, centre in enumerate(held):
         velocity, spin = scene.undisturbed(centre)
         for j, (phi, axis) in enumerate(turns):
-            undisturbed = np.array([velocity, *jeffery_spin(scene, where, spin, phi)])
+            undisturbed = np.array([velocity, *lift.jeffery_spin(scene, where, spin, phi)])
             before = (n, j - 1) if j else (n - 1, 0)       # the previous orientation, or point
             if (n, j) in found:
                 guess, jacobian = found[(n, j)]

@@ -128,6 +128,10 @@ class Sph(Engine, method="sph"):
                                                f"{h(scene):g} m, sph.spacing = {dx:.4g} m (a body particle would "
                                                "interact with wall particles)")
             gap, where = min((scene.sizes[i], f"channel.{('width', 'height')[i - 1]}") for i in (1, 2))
+        if scene.observable == "force" and scene.tumbles:
+            errors.append(f"particle.axis = {v['particle.axis']!r}: SPH's held lift of a tumbling prolate is not built "
+                          "(its average needs whole orbits, longer than a lift run), allowed: the vorticity axis "
+                          "(logrolling), or compare.methods = ['foam']")
         if gap / dx < MIN_ACROSS:
             name = "sph.spacing" if "sph.spacing" in given else "sph.smoothing_length"
             errors.append(f"{name} = {v[name]!r}: leaves {gap / dx:.2f} particles across the smallest gap "

@@ -44,13 +44,20 @@ def test_the_first_guess_is_faxen_velocity_and_half_the_vorticity():
     assert spin[1] < 0 and abs(spin[2]) < 1e-6 * abs(spin[1])  # du/dz < 0 above the centre
 
 
-def test_a_prolate_is_held_logrolling_and_its_radius_is_the_equal_volume_one():
+def test_a_prolate_is_held_logrolling_or_tumbling_and_its_radius_is_the_equal_volume_one():
     scene = load(SPHERE, "particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[0, 1, 0]",
                  "lift.positions=[0.0, 0.2]")
     assert scene.radius == pytest.approx((3e-6 * 1e-6 * 1e-6) ** (1 / 3))
-    assert scene.reach() == pytest.approx(1e-6)                # the major axis lies across the line
-    [line] = refusal("particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 0, 0]")
-    assert line.startswith("particle.axis") and "logrolling" in line and "[0.0, 1.0, 0.0]" in line
+    assert scene.reach() == pytest.approx(1e-6) and not scene.tumbles    # the major axis across the line
+    tumbling = load(SPHERE, "particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 0, 0]", "lift.positions=[0.2]")
+    assert tumbling.tumbles and tumbling.reach() == pytest.approx(3e-6)  # it turns through the line
+    [line] = refusal("particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 1, 0]")
+    assert line.startswith("particle.axis") and "kayaking" in line and "[0.0, 1.0, 0.0]" in line
+    [line] = refusal("particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 0, 0]", "lift.positions=[0.2]",
+                     methods=["sph"])
+    assert line.startswith("particle.axis") and "SPH's held lift of a tumbling prolate" in line
+    [line] = refusal("particle.semi_axes=[3e-6, 1e-6, 1e-6]", "particle.axis=[1, 0, 0]", "lift.positions=[0.6]")
+    assert line.startswith("lift.positions") and "cut the wall" in line      # the semi-major axis reaches it
 
 
 @pytest.mark.parametrize("overrides, methods, starts, says", [
@@ -131,3 +138,23 @@ def test_the_bench_of_a_bracket_gives_the_grid_convergence_of_the_equilibrium_it
     assert found["positions"] == pytest.approx([0.6 + 2 * h**2 for h in (0.05625, 0.075, 0.1)])
     assert found["order"] == pytest.approx(2.0, rel=1e-6) and found["extrapolated"] == pytest.approx(0.6, rel=1e-9)
     assert "stable equilibrium" in scene.bench_text(scene.bench_convergence(rows), {"foam": "OpenFOAM"})
+
+
+def test_a_tumbling_prolates_held_lift_is_its_dwell_weighted_orbit_average():
+    """Six held orientations with Jeffery's rate and a lift (1 + cos 2 phi) F: the average weighs
+    each by 1/|rate|, <cos 2 phi> = (lambda - 1) / (lambda + 1) (it dwells along the flow); without a turn (no shear) the held
+    orientation nearest the release is kept."""
+    from foam_cases import lift as foam_lift
+
+    lam, shear, force = 3.0, 1e5, 1e-10
+    phi = np.arange(6) * np.pi / 6
+    rate = -shear * (lam**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (lam**2 + 1)
+    held = [{"phi_rad": p, "omega_rad_s": w, "force_N": np.array([0.0, 0.0, force * (1 + np.cos(2 * p))]),
+             "u_p_m_s": 1.0} for p, w in zip(phi, rate)]
+    found = foam_lift.orbit(held, [1.0, 0.0, 0.0], 2)
+    assert found["force_N"][2] == pytest.approx(force * (1 + (lam - 1) / (lam + 1)), rel=1e-9)
+    assert found["half_turn_s"] == pytest.approx(np.pi * (lam + 1 / lam) / shear, rel=1e-9)
+    assert found["omega_rad_s"] < 0 and found["u_p_m_s"] == pytest.approx(1.0)
+    still = [{**h, "omega_rad_s": 1e-3 * np.sin(2 * h["phi_rad"])} for h in held]      # turns neither way
+    kept = foam_lift.orbit(still, [0.0, 0.0, 1.0], 2)
+    assert kept["phi_rad"] == pytest.approx(np.pi / 2) and "does not turn" in kept["orbit"]

@@ -398,11 +398,11 @@ def test_a_tumbling_map_interpolates_mirrors_and_carries_the_orbit_with_the_posi
         assert rate == pytest.approx(jeffery_rate(q0, phi0), rel=1e-9)
         assert resistance == pytest.approx(R) and u_p == pytest.approx(U_P)
     # the dwell-weighted average over the orbit, and Jeffery's half turn pi (lambda + 1 / lambda) / shear
-    shear = G * 2e-6
-    average, half_turn = quasisteady.orbit_average(orbit_force(2e-6, phi), jeffery_rate(2e-6, phi))
+    shear = G * 1.5e-6
+    average, half_turn = quasisteady.orbit_average(orbit_force(1.5e-6, phi), jeffery_rate(1.5e-6, phi))
     assert half_turn == pytest.approx(np.pi * (LAMBDA + 1 / LAMBDA) / shear, rel=1e-9)
-    # <cos 2 phi> over a Jeffery orbit = (1 - lambda) / (1 + lambda): the axis dwells along the flow
-    assert average == pytest.approx(cubic_force(2e-6) * (1 + 0.5 * (1 - LAMBDA) / (1 + LAMBDA)), rel=1e-9)
+    # <cos 2 phi> over a Jeffery orbit = (lambda - 1) / (lambda + 1): the axis dwells along the flow
+    assert average == pytest.approx(cubic_force(1.5e-6) * (1 + 0.5 * (LAMBDA - 1) / (LAMBDA + 1)), rel=1e-9)
     assert quasisteady.orbit_average(np.ones(6), np.cos(phi)) is None           # it would stop turning
 
     tau = R / (2 * C * Q_STAR**2)
