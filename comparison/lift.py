@@ -261,7 +261,8 @@ class Lift(Duct, kind="lift"):
     def _html(self, summary, curves, equilibria, labels, results) -> str:
         a, b, _ = self["particle.semi_axes"]
         shape = f"sphere a = {a * 1e6:.3g} um" if a == b else (
-            f"prolate a = {a * 1e6:.3g} um, b = {b * 1e6:.3g} um (lambda = {a / b:.3g}), logrolling, equal-volume "
+            f"prolate a = {a * 1e6:.3g} um, b = {b * 1e6:.3g} um (lambda = {a / b:.3g}), "
+            f"{'tumbling (the lift averaged over its orbit)' if self.tumbles else 'logrolling'}, equal-volume "
             f"radius {self.radius * 1e6:.3g} um")
         positions = sorted({p for c in curves.values() for p in c["position"]})
         head = ["position", "centre to wall [um]"] + [labels[m] for m in curves]
@@ -362,12 +363,13 @@ class Lift(Duct, kind="lift"):
                 if len(level) >= 2:
                     lift.setdefault(method, {})[f"{position:+.3f}"] = grid_convergence(
                         [r["resolution_m"] for r in level], [r["c_l"] for r in level])
-            crossings = {}
-            for length in sorted({r["resolution_m"] for r in mine}):
-                curve = [r for r in mine if r["resolution_m"] == length]
-                stable = [e for e in equilibria_of({"position": [r["position"] for r in curve],
-                                                    "c_l": [r["c_l"] for r in curve], "error": [0.0] * len(curve)})
-                          if e["stable"]]
+            crossings, lengths = {}, sorted({r["resolution_m"] for r in mine})
+            # the positions every level has: each level's crossing from the same bracket
+            common = set.intersection(*({r["position"] for r in mine if r["resolution_m"] == h} for h in lengths)) \
+                if lengths else set()
+            for length in lengths:
+                curve = [r for r in mine if r["resolution_m"] == length and r["position"] in common]
+                stable = [e for e in equilibria_of(_curve([{**r, "error": 0.0} for r in curve])) if e["stable"]]
                 if stable:
                     crossings[length] = stable[0]["position"]
             if len(crossings) >= 2:

@@ -136,6 +136,8 @@ def field_of(rows: list[dict], where: dict, mid):
         n_phi = len({r["phi_rad"] for r in rows})
         table = {k: np.array([r[k] for r in rows], dtype=object) for k in ("centre_m", "phi_rad")}
         q = np.array([c[axes[0]] - mid[axes[0]] for c in table["centre_m"][::n_phi]])
+        if np.any(table["phi_rad"].reshape(len(q), n_phi) != table["phi_rad"][:n_phi]):
+            raise Failed("the tumbling map's rows are not point by point, orientation by orientation")
 
         def grid(values):
             return np.asarray(values, float).reshape(len(q), n_phi)

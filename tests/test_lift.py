@@ -123,17 +123,18 @@ def test_the_bench_of_a_bracket_gives_the_grid_convergence_of_the_equilibrium_it
     runs one per level and position, and the stability sweep takes the first position alone."""
     from xcheck import studies
 
-    scene = load("lift_prolate.toml", "bench.lift_positions=[0.55,0.6,0.65]", "compare.methods=['foam']",
-                 "bench.foam_cells_across=[12,16,21]")
+    scene = load("lift_prolate.toml", "bench.lift_positions=[0.65,0.55,0.6]", "compare.methods=['foam']",
+                 "bench.foam_cells_across=[12,16,21]")           # (any order)
     runs = studies.bench_runs(scene)
     assert len(runs) == 9 and {r[2]["lift.positions"][0] for r in runs} == {0.55, 0.6, 0.65}
     assert len({r[1] for r in runs}) == 9                                  # each its own folder
-    swept = studies.stability_runs(load("lift_prolate.toml", "bench.lift_positions=[0.55,0.6,0.65]"))
-    assert swept and all(run[4]["lift.positions"] == [0.55] for run in swept)
+    swept = studies.stability_runs(load("lift_prolate.toml", "bench.lift_positions=[0.65,0.55,0.6]"))
+    assert swept and all(run[4]["lift.positions"] == [0.65] for run in swept)
     rows = []
     for h in (0.1, 0.075, 0.05625):
         crossing = 0.6 + 2 * h**2
-        rows += [{"method": "foam", "resolution_m": h, "position": p, "c_l": 10 * (crossing - p)} for p in (0.55, 0.6, 0.65)]
+        rows += [{"method": "foam", "resolution_m": h, "position": p, "c_l": 10 * (crossing - p)} for p in (0.65, 0.55, 0.6)]
+    rows.append({"method": "foam", "resolution_m": 0.1, "position": 0.5, "c_l": 1.0})     # one level only: not used
     found = scene.bench_convergence(rows)["equilibrium_convergence"]["foam"]
     assert found["positions"] == pytest.approx([0.6 + 2 * h**2 for h in (0.05625, 0.075, 0.1)])
     assert found["order"] == pytest.approx(2.0, rel=1e-6) and found["extrapolated"] == pytest.approx(0.6, rel=1e-9)
@@ -141,18 +142,20 @@ def test_the_bench_of_a_bracket_gives_the_grid_convergence_of_the_equilibrium_it
 
 
 def test_a_tumbling_prolates_held_lift_is_its_dwell_weighted_orbit_average():
-    """Six held orientations with Jeffery's rate and a lift (1 + cos 2 phi) F: the average weighs
-    each by 1/|rate|, <cos 2 phi> = (lambda - 1) / (lambda + 1) (it dwells along the flow); without a turn (no shear) the held
-    orientation nearest the release is kept."""
+    """Six held orientations with Jeffery's rate and a lift F (1 + cos 2 phi + sin 2 phi + cos 6 phi):
+    the average weighs each by 1/|rate|, <cos 2n phi> = rho^n with rho = (lambda - 1) / (lambda + 1)
+    (it dwells along the flow), <sin 2 phi> = 0 (the orbit's symmetry); the 6-phi term is the
+    samples' Nyquist term. Without a turn (no shear) the held orientation nearest the release is kept."""
     from foam_cases import lift as foam_lift
 
     lam, shear, force = 3.0, 1e5, 1e-10
     phi = np.arange(6) * np.pi / 6
     rate = -shear * (lam**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (lam**2 + 1)
-    held = [{"phi_rad": p, "omega_rad_s": w, "force_N": np.array([0.0, 0.0, force * (1 + np.cos(2 * p))]),
+    held = [{"phi_rad": p, "omega_rad_s": w, "force_N": np.array([0.0, 0.0, force * (1 + np.cos(2 * p) + np.sin(2 * p) + np.cos(6 * p))]),
              "u_p_m_s": 1.0} for p, w in zip(phi, rate)]
     found = foam_lift.orbit(held, [1.0, 0.0, 0.0], 2)
-    assert found["force_N"][2] == pytest.approx(force * (1 + (lam - 1) / (lam + 1)), rel=1e-9)
+    rho = (lam - 1) / (lam + 1)
+    assert found["force_N"][2] == pytest.approx(force * (1 + rho + rho**3), rel=1e-9)
     assert found["half_turn_s"] == pytest.approx(np.pi * (lam + 1 / lam) / shear, rel=1e-9)
     assert found["omega_rad_s"] < 0 and found["u_p_m_s"] == pytest.approx(1.0)
     still = [{**h, "omega_rad_s": 1e-3 * np.sin(2 * h["phi_rad"])} for h in held]      # turns neither way

@@ -368,19 +368,24 @@ def test_lift_map_resume_reads_back_the_points_a_killed_run_finished(tmp_path):
     assert [r["lateral_force_N"][0] for r in rows] == pytest.approx([0.0, 1e-10, 2e-10]) and sorted(found) == [(0, 0), (1, 0), (2, 0)]
 
 
-# A prolate tumbling on the z line: Jeffery's rate at the local shear G q (lambda = 3), a lift odd in q
-# that changes over the orbit (the cubic above x (1 + 0.5 cos 2 phi)): every field has one harmonic
-# in phi and is a cubic in q, so the map interpolates them exactly from six orientations.
+# A prolate tumbling on the z line: Jeffery's rate at the local shear G q (lambda = 3) and a lift odd in q
+# that changes over the orbit (the cubic above x (1 + cos 2 phi / 2 + cos 6 phi / 4), the last the six
+# samples' Nyquist term), each with a part even in q and odd in phi (sin 2 phi: imaginary Fourier
+# coefficients, which the mirror conjugates). Every coefficient is a cubic in q, so the map interpolates
+# them exactly from six orientations on one side of the centre.
 LAMBDA, G = 3.0, 4e10                              # aspect ratio, shear rate per metre from the centre [1/(m s)]
 
 
 def jeffery_rate(q, phi):
-    """omega_y of the tumbling prolate: half the vorticity (-G q / 2) x Jeffery's factor."""
-    return -0.5 * G * q * 2 * (LAMBDA**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (LAMBDA**2 + 1)
+    """omega_y of the tumbling prolate: half the vorticity (-G q / 2) x Jeffery's factor, and a
+    tilt term even in q (it stays below Jeffery's rate beyond 0.2 um from the centre)."""
+    jeffery = -0.5 * G * q * 2 * (LAMBDA**2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (LAMBDA**2 + 1)
+    return jeffery + 500 * (1 + (q / 1e-6) ** 2) * np.sin(2 * phi)
 
 
 def orbit_force(q, phi):
-    return cubic_force(q) * (1 + 0.5 * np.cos(2 * phi))
+    return (cubic_force(q) * (1 + 0.5 * np.cos(2 * phi) + 0.25 * np.cos(6 * phi))
+            + 0.1 * C * Q_STAR**3 * (1 + (q / Q_STAR) ** 2) * np.sin(2 * phi))
 
 
 def test_a_tumbling_map_interpolates_mirrors_and_carries_the_orbit_with_the_position():
@@ -397,12 +402,18 @@ def test_a_tumbling_map_interpolates_mirrors_and_carries_the_orbit_with_the_posi
         assert force == pytest.approx(orbit_force(q0, phi0), rel=1e-9)
         assert rate == pytest.approx(jeffery_rate(q0, phi0), rel=1e-9)
         assert resistance == pytest.approx(R) and u_p == pytest.approx(U_P)
-    # the dwell-weighted average over the orbit, and Jeffery's half turn pi (lambda + 1 / lambda) / shear
-    shear = G * 1.5e-6
+    # the dwell-weighted average over the orbit and the half-turn time, against quadrature of the exact fields
+    from scipy.integrate import quad
+    dwell = quad(lambda p: 1 / abs(jeffery_rate(1.5e-6, p)), 0, np.pi, epsabs=0, epsrel=1e-12)[0]
+    weighted = quad(lambda p: orbit_force(1.5e-6, p) / abs(jeffery_rate(1.5e-6, p)), 0, np.pi, epsabs=0,
+                    epsrel=1e-12)[0]
     average, half_turn = quasisteady.orbit_average(orbit_force(1.5e-6, phi), jeffery_rate(1.5e-6, phi))
-    assert half_turn == pytest.approx(np.pi * (LAMBDA + 1 / LAMBDA) / shear, rel=1e-9)
-    # <cos 2 phi> over a Jeffery orbit = (lambda - 1) / (lambda + 1): the axis dwells along the flow
-    assert average == pytest.approx(cubic_force(1.5e-6) * (1 + 0.5 * (LAMBDA - 1) / (LAMBDA + 1)), rel=1e-9)
+    assert half_turn == pytest.approx(dwell, rel=1e-6) and average == pytest.approx(weighted / dwell, rel=1e-6)
+    # Jeffery's orbit alone: the half turn pi (lambda + 1 / lambda) / shear
+    lam2 = LAMBDA**2
+    jeffery = -0.5 * G * 1.5e-6 * 2 * (lam2 * np.sin(phi) ** 2 + np.cos(phi) ** 2) / (lam2 + 1)
+    assert quasisteady.orbit_average(np.ones(6), jeffery)[1] == pytest.approx(np.pi * (LAMBDA + 1 / LAMBDA) / (G * 1.5e-6),
+                                                                               rel=1e-9)
     assert quasisteady.orbit_average(np.ones(6), np.cos(phi)) is None           # it would stop turning
 
     tau = R / (2 * C * Q_STAR**2)
@@ -417,3 +428,23 @@ def test_a_tumbling_map_interpolates_mirrors_and_carries_the_orbit_with_the_posi
     np.testing.assert_allclose(np.cos(2 * angle), np.cos(2 * reference.y[2]), atol=2e-3)     # ~60 half turns
     assert path["omega"][:, 1] == pytest.approx(jeffery_rate(reference.y[1], reference.y[2]), rel=2e-3, abs=1e-3)
     assert reference.y[2][-1] > 4 * np.pi          # it turned at least twice (phi grows above the centre, where du/dz < 0)
+
+
+def test_a_tumbling_maps_rows_become_its_orbit_line_and_disordered_rows_are_refused():
+    """liftmap.field_of reads the solved rows (point by point, orientation by orientation) into the
+    OrbitLine the trajectory uses, and its orbit averages per point; rows out of that order fail."""
+    from core.record import Failed
+    from foam_cases import liftmap
+    q, phi, mid = -np.linspace(0, 4e-6, 6), np.arange(6) * np.pi / 6, np.array([8e-6, 12e-6, 6e-6])
+    rows = [{"centre_m": [8e-6, 12e-6, 6e-6 + z], "phi_rad": p, "lateral_force_N": [orbit_force(z, p)],
+             "resistance_N_s_m": [[R]], "u_p_m_s": U_P, "omega_rad_s": [0.0, jeffery_rate(z, p), 0.0]}
+            for z in q for p in phi]
+    where = {"axes": [2], "spin_axes": [1], "tumbles": True, "line": 2}
+    assert liftmap.field_of(rows, where, mid).at([1.5e-6], 0.3)[0] == pytest.approx(orbit_force(1.5e-6, 0.3), rel=1e-9)
+    averages = liftmap.orbit_averages(rows, where)
+    assert averages[0]["half_turn_s"] is None                  # on the centre it would not turn
+    assert averages[2]["u_p_m_s"] == pytest.approx(U_P) and averages[2]["lateral_velocity_m_s"] == pytest.approx(
+        averages[2]["lateral_force_N"] / R)
+    rows[0], rows[1] = rows[1], rows[0]
+    with pytest.raises(Failed):
+        liftmap.field_of(rows, where, mid)
