@@ -146,6 +146,14 @@ class Foam(Engine, method="foam"):
     def check(self, scene) -> None:
         if scene.observable == "field" and min(cells(scene)) < MIN_ACROSS:
             raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
+        if scene.observable in ("force", "trajectory"):
+            # a particle inside one background cell may cut no cell edge: snappyHexMesh would not find it
+            cell, diameter = scene.short_side / lift.coarse_cells(scene), 2 * scene["particle.semi_axes"][1]
+            if cell > diameter:
+                least = math.ceil(scene.short_side / diameter / lift.COARSE)
+                raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: the coarser mesh's background "
+                                  f"cell ({cell * 1e6:.3g} um) is wider than the particle's minor diameter "
+                                  f"({diameter * 1e6:.3g} um), allowed: >= {least}"])
         if scene.observable == "force":
             coarse = lift.coarse_surface_cell(scene)
             errors = scene.refuse_closer_than(2 * coarse, "two surface cells of the coarser mesh")

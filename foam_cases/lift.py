@@ -130,8 +130,8 @@ def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, j
     """Newton steps on (streamwise force + body force on the particle, torque components about
     spin_axes / a), scaled by the lift scale; the state is (U_p, omega along spin_axes). A given
     Jacobian (another mesh's or position's) that does not converge in MAX_NEWTON steps is replaced
-    once by a finite-difference one at the state reached. Returns the state, force, torque,
-    residual and Jacobian."""
+    once by a finite-difference one at the guess (where it went may be far off: measured near a
+    wall, docs/migration.md). Returns the state, force, torque, residual and Jacobian."""
     scale, a = scene.lift_scale, scene.radius
     a_, b_, _ = scene["particle.semi_axes"]
     weight = scene["particle.density"] if scene["particle.density"] != "auto" else scene["fluid.density"]
@@ -171,8 +171,11 @@ def free_motion(scene, solve: Solver, spin_axes: list[int], guess: np.ndarray, j
         if not reused:
             raise Failed(f"streamwise force and torque not below lift.force_tolerance = {tolerance:g} after "
                          f"{MAX_NEWTON} Newton steps (residuals {', '.join(f'{v:+.2e}' for v in r)})")
-        # a Jacobian from another mesh or position can be too far off near a wall: once more, a fresh one
-        say("foam:   the Jacobian it started from did not converge: a finite-difference one here")
+        # a Jacobian from another mesh or position can be too far off near a wall: once more, from the
+        # guess with a fresh one
+        say("foam:   the Jacobian it started from did not converge: from the guess again with a finite-difference one")
+        state = np.array(guess, float)
+        r, force, moment = residual(state)
         jacobian, reused = None, False
 
 
@@ -185,6 +188,9 @@ def hold(scene, case_dir: Path, across: int, centre, spin_axes: list[int], np_ra
     quality = quasistatic.mesh(case_dir)
     if not quality["geometry_ok"]:
         raise Failed(f"checkMesh failed with {across} cells across (see {case_dir}/log.checkMesh)")
+    if not quality["particle_faces"]:
+        raise Failed(f"snappyHexMesh left no particle surface with {across} cells across (see "
+                     f"{case_dir}/log.snappyHexMesh)")
     solve = Solver(case_dir, centre, np_ranks)
     say(f"foam: {across} cells across: {quality['cells']} cells, {quality['particle_faces']} particle faces")
     state, force, moment, r, jacobian = free_motion(scene, solve, spin_axes, guess, jacobian, say)

@@ -67,6 +67,7 @@ def test_a_prolate_is_held_logrolling_or_tumbling_and_its_radius_is_the_equal_vo
     (["particle.center=[8e-6, 12e-6, 6e-6]"], [], "particle.center", "set by lift.positions"),
     (["lift.line='x'"], [], "lift.line", "z, y"),
     (["foam.surface_level=0", "lift.positions=[0.6]"], ["foam"], "lift.positions", "two surface cells"),
+    (["foam.cells_across=4"], ["foam"], "foam.cells_across", "wider than the particle's minor diameter"),
 ])
 def test_bad_positions_and_keys_are_refused_with_one_line(overrides, methods, starts, says):
     [line] = refusal(*overrides, methods=methods)
