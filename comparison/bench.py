@@ -29,7 +29,8 @@ def grid_convergence(lengths, values, formal_order: float = 2.0) -> dict:
     """Observed order and fine-level grid-convergence index of a quantity (Celik et al. 2008).
 
     Three or more resolutions (the three finest are used, any ratios): the observed order, safety
-    factor 1.25; NaN where they do not converge monotonically. Two resolutions: the formal order
+    factor 1.25; NaN where they do not converge monotonically (`why`: oscillating, or the change
+    grew on refinement). Two resolutions: the formal order
     is assumed and Roache's safety factor 3 applies."""
     pairs = sorted(zip(lengths, values))
     if len(pairs) == 2:
@@ -41,9 +42,11 @@ def grid_convergence(lengths, values, formal_order: float = 2.0) -> dict:
     (h1, f1), (h2, f2), (h3, f3) = pairs[:3]
     r21, r32 = h2 / h1, h3 / h2
     e21, e32 = f2 - f1, f3 - f2
-    if e21 == 0 or e32 / e21 <= 0:
+    # not converging monotonically: the changes alternate in sign, or the finer one is not smaller
+    # (Celik's |ln|e32/e21|| would still give a positive order for a sequence moving away)
+    if e21 == 0 or e32 / e21 <= 0 or abs(e21) >= abs(e32):
         return {"order": float("nan"), "gci": float("nan"), "extrapolated": float("nan"), "monotone": False,
-                "levels": 3}
+                "levels": 3, "why": "oscillating" if e21 == 0 or e32 / e21 <= 0 else "the change grew on refinement"}
     p = 1.0
     for _ in range(100):        # fixed point of p = |ln|e32/e21| + ln((r21^p - 1)/(r32^p - 1))| / ln r21
         p = abs(np.log(abs(e32 / e21)) + np.log((r21**p - 1) / (r32**p - 1))) / np.log(r21)

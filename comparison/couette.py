@@ -124,7 +124,7 @@ class Couette(Scene, kind="couette"):
             text += (f"<p>{labels[method]} period: order {gci['order']:.2f} {how}, grid-convergence index "
                      f"{gci['gci']:.2%} on the finest level, extrapolated period {gci['extrapolated'] * 1e6:.1f} us "
                      f"(Jeffery {self.jeffery_period * 1e6:.1f} us)</p>" if gci["monotone"]
-                     else f"<p>{labels[method]} period: not monotone over the levels, no GCI.</p>")
+                     else f"<p>{labels[method]} period: not converging monotonically over the levels ({gci.get('why', 'oscillating')}), no GCI.</p>")
         return text
 
     # --- the comparison report ---------------------------------------------------------------

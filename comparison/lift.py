@@ -383,13 +383,13 @@ class Lift(Duct, kind="lift"):
             for position, gci in by_position.items():
                 text += (f"<p>{labels[method]} C_L at {position}: order {gci['order']:.2f}, GCI {gci['gci']:.2%}, "
                          f"extrapolated {gci['extrapolated']:+.4f}</p>" if gci["monotone"]
-                         else f"<p>{labels[method]} C_L at {position}: not monotone over the levels, no GCI.</p>")
+                         else f"<p>{labels[method]} C_L at {position}: not converging monotonically over the levels ({gci.get('why', 'oscillating')}), no GCI.</p>")
         for method, gci in convergence["equilibrium_convergence"].items():
             found = ", ".join(f"{p:.4f}" for p in gci["positions"])
             text += (f"<p>{labels[method]} stable equilibrium (finest level first: {found}): order {gci['order']:.2f}, "
                      f"GCI {gci['gci']:.2%}, extrapolated {gci['extrapolated']:.4f} of the half-side</p>"
-                     if gci["monotone"] else f"<p>{labels[method]} stable equilibrium ({found}): not monotone over the "
-                     "levels, no GCI.</p>")
+                     if gci["monotone"] else f"<p>{labels[method]} stable equilibrium ({found}): not converging "
+                     f"monotonically over the levels ({gci.get('why', 'oscillating')}), no GCI.</p>")
         return text
 
 

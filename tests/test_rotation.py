@@ -82,6 +82,10 @@ def test_grid_convergence_recovers_order_and_limit():
     assert gci["order"] == pytest.approx(2.0, rel=1e-6) and gci["extrapolated"] == pytest.approx(10.0)
     assert gci["gci"] == pytest.approx(1.25 * abs(values[1] - values[2]) / values[2] / ((1 / 0.75) ** 2 - 1))
     assert not grid_convergence(lengths, [10.0, 10.5, 10.2])["monotone"]
+    # one way, but the finer change larger (the prolate's equilibrium on 12, 16, 21 cells: docs/lift.md):
+    # no order, where Celik's |ln|e32/e21|| alone gives 4.0
+    moving = grid_convergence([1.39e-6, 1.04e-6, 0.795e-6], [0.616, 0.599, 0.554])
+    assert not moving["monotone"] and moving["why"] == "the change grew on refinement"
 
 
 def test_rotation_report_aligns_both_methods_on_the_angle(tmp_path):
