@@ -105,11 +105,6 @@ class LiftMap:
         return (np.array([g["fy"], g["fz"]]), np.array([[g["ryy"], g["ryz"]], [g["ryz"], g["rzz"]]]), g["u"],
                 np.array([g["wx"], g["wy"], g["wz"]]))
 
-    def velocity(self, p) -> np.ndarray:
-        """The lateral velocity R^-1 F_L at p."""
-        force, resistance, _, _ = self.at(p)
-        return np.linalg.solve(resistance, force)
-
     def motion(self, p, phi) -> tuple[float, np.ndarray, float, np.ndarray]:
         """U_p, the lateral velocity (n,), dphi/dt (none: the orientation is fixed) and omega (3,)."""
         force, resistance, u_p, omega = self.at(p)
