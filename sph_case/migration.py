@@ -126,7 +126,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
     stop = run_dir / STOP_FILE
     stop.unlink(missing_ok=True)            # one a killed run left behind would stop this one at once
     semi_axes = scene["particle.semi_axes"]
-    state = {"checks": 0, "touched": None}
+    state = {"checks": 0, "touched": None, "stopped_for": None}
 
     def gap_to_walls(centre, axis) -> float:
         ext = particle_extents(semi_axes, axis)
@@ -148,7 +148,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
         if gap < 0 and state["touched"] is None:
             state["touched"] = t[-1]
         if (scene.focused(t, centre) or state["touched"] is not None) and not stop.exists():
-            stop.write_text("focused\n" if state["touched"] is None else "touched a wall\n")
+            state["stopped_for"] = "focused" if state["touched"] is None else "touched a wall"
+            stop.write_text(state["stopped_for"] + "\n")
         window = t >= t[-1] - scene.focus_window / CHECKS_PER_WINDOW
         lateral = (centre[-1, 1:] - centre[window][0, 1:]) / max(t[-1] - t[window][0], 1e-300)
         say(f"sph: t = {t[-1] * 1e6:8.2f} us ({t[-1] / scene.end_time:4.0%} of end_time), (y, z) = "
@@ -171,6 +172,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False
             "checkpoints": [p.name for _, p in checkpoints(run_dir)]})
         if state["touched"] is not None:
             record.message = f"stopped: the particle reached a wall at t = {state['touched'] * 1e6:.1f} us"
-        elif "focused" not in parsed.markers and scene["migration.stop"] == "focused":
+        elif "stopped" in parsed.markers and state["stopped_for"] is None:
+            record.message = f"stopped by hand (its stop file) at t = {raw['t'][-1] * 1e6:.1f} us, not focused"
+        elif "stopped" not in parsed.markers and scene["migration.stop"] == "focused":
             record.message = "end_time reached before the focusing criterion"
     return record, raw
