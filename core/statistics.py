@@ -32,3 +32,16 @@ def block_average(samples) -> dict:
     plateau = len(errors) >= 3 and abs(errors[-1] - errors[-2]) <= errors[-1] / math.sqrt(2 * (blocks - 1))
     return {"mean": float(np.mean(samples)), "standard_error": float(best), "samples": n,
             "correlation_factor": float(best / errors[0]) if errors[0] > 0 else math.nan, "plateau": bool(plateau)}
+
+
+def running_mean_drift(samples, first: int) -> dict:
+    """How far the running mean of `samples` strays from the final mean once it spans `first` samples:
+    the largest |running - final| in final standard errors (a stationary series stays within about 2;
+    a drifting one does not), and the running mean's lowest and highest values."""
+    x = np.asarray(samples, float)
+    if x.size <= first or first < 1:
+        return {"largest_in_standard_errors": math.nan, "lowest": math.nan, "highest": math.nan}
+    running = (np.cumsum(x) / np.arange(1, x.size + 1))[first - 1:]
+    final = block_average(x)
+    stray = float(np.max(np.abs(running - final["mean"])) / final["standard_error"])
+    return {"largest_in_standard_errors": stray, "lowest": float(running.min()), "highest": float(running.max())}

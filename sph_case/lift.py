@@ -32,6 +32,11 @@ def write_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
     return deck, lay, plan
 
 
+def running_drift(t, lift, span) -> dict:
+    """statistics.running_mean_drift of C_L once the running mean spans `span` (the lift's own units)."""
+    return statistics.running_mean_drift(lift, int(np.searchsorted(t, t[0] + span)) + 1 if len(t) else 0)
+
+
 def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
     """A body held at the scene's position in duct flow; (RunRecord, lift observable in SI or None).
 
@@ -85,6 +90,9 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
             "transient_s": transient / units.TIME, "standard_error_reached": reached,
             "lift_samples": stats["samples"], "correlation_factor": stats["correlation_factor"],
             "block_plateau": stats["plateau"],
+            # a held lift that drifts (issue 15) strays from its final mean by more than ~2 standard errors
+            "running_mean_drift": running_drift(col["Time"][kept], col[column][kept] / (scene.lift_scale * units.FORCE),
+                                                2 * decay),
             "body_velocity_m_s": float(np.mean(col["f_body[1][4]"][kept])) / units.VELOCITY,
             "body_spin_rad_s": [float(np.mean(col[f"f_body[1][{k}]"][kept])) * units.TIME for k in (14, 15, 16)],
             "undisturbed_velocity_m_s": scene.undisturbed(scene["particle.center"])[0],

@@ -118,6 +118,19 @@ def test_block_averaging_recovers_the_standard_error_of_correlated_samples():
     assert statistics.block_average(white[:10])["standard_error"] == math.inf
 
 
+def test_a_stationary_lift_keeps_its_running_mean_near_the_end_and_a_falling_one_does_not():
+    """The drift check of issue 15: white noise about 1.5, the running mean watched over the second
+    half (where its own scatter is one final standard error), strays under 3; the same noise on a
+    lift falling from 1.9 to 0.5 over the run (the held SPH sphere's, docs/lift.md) strays by many."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(scale=0.4, size=4000)
+    steady = statistics.running_mean_drift(1.5 + noise, 2000)
+    assert steady["largest_in_standard_errors"] < 3 and 1.45 < steady["lowest"] < steady["highest"] < 1.55
+    falling = statistics.running_mean_drift(np.linspace(1.9, 0.5, noise.size) + noise, 400)
+    assert falling["largest_in_standard_errors"] > 5 and falling["highest"] > 1.6
+    assert math.isnan(statistics.running_mean_drift(noise[:10], 400)["largest_in_standard_errors"])
+
+
 def test_the_bench_of_a_bracket_gives_the_grid_convergence_of_the_equilibrium_itself():
     """Three levels h, 3h/4, 9h/16 whose C_L line crosses zero at 0.6 + 2 h^2 (a second-order
     equilibrium): each level's crossing, the observed order 2 and the extrapolated 0.6; the bench
