@@ -36,8 +36,10 @@ def block_average(samples) -> dict:
 
 def running_mean_drift(samples, first: int) -> dict:
     """How far the running mean of `samples` strays from the final mean once it spans `first` samples:
-    the largest |running - final| in final standard errors (a stationary series stays within about 2;
-    a drifting one does not), and the running mean's lowest and highest values."""
+    the largest |running - final| in final standard errors, and the running mean's lowest and highest
+    values. A stationary series watched over its second half stays within about 2; watched from k of
+    n samples, its running mean's own scatter is sqrt(n/k - 1) final standard errors, so a few more
+    mean nothing, while a drifting series strays by many."""
     x = np.asarray(samples, float)
     if x.size <= first or first < 1:
         return {"largest_in_standard_errors": math.nan, "lowest": math.nan, "highest": math.nan}

@@ -90,7 +90,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
             "transient_s": transient / units.TIME, "standard_error_reached": reached,
             "lift_samples": stats["samples"], "correlation_factor": stats["correlation_factor"],
             "block_plateau": stats["plateau"],
-            # a held lift that drifts (issue 15) strays from its final mean by more than ~2 standard errors
+            # a held lift that drifts (issue 15) strays from its final mean by many standard errors
             "running_mean_drift": running_drift(col["Time"][kept], col[column][kept] / (scene.lift_scale * units.FORCE),
                                                 2 * decay),
             "body_velocity_m_s": float(np.mean(col["f_body[1][4]"][kept])) / units.VELOCITY,
