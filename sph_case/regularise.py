@@ -18,8 +18,9 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   kernel concentration C_i = sum_j (m_j / rho_j) W_ij, dr_i = -D grad C_i (Lind et al. 2012), with
   D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings, and within
   h of a wall only along it. Wall and body particles count in C, so the fluid next to them is
-  evened out too; they never move. On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
-  surface and, without the shift, brings that back round the periodic box (docs/lift.md).
+  evened out too; they never move. On a regular lattice grad C = 0. Fluid that passes a
+  body is left depleted and layered next to its surface and, without the shift, brings that back
+  round the periodic box (docs/lift.md).
 
 The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
 correction declares `fix regularise all external pf/callback N 1` (plain `lmp` then stops with
@@ -52,21 +53,29 @@ SHIFT_CAP = 0.1                     # the largest shift per call, in lattice spa
 
 def lucy(q: np.ndarray) -> np.ndarray:
     """The Lucy kernel's shape (1 + 3q)(1 - q)^3 at q = r/h."""
-    return (1 + 3 * q) * (1 - q) ** 3
+    gap = 1 - q
+    return (1 + 3 * q) * (gap * gap * gap)      # twice as quick as ** 3 on the driver's million pairs
 
 
 def pairs_within(x: np.ndarray, targets: np.ndarray, h: float) -> coo_matrix:
     """Each target's neighbours within h among all of x, itself included (row: index into targets,
-    col: index into x, data: distance)."""
-    return cKDTree(x[targets]).sparse_distance_matrix(cKDTree(x), h, output_type="coo_matrix")
+    col: index into x, data: distance, stored even where it is zero)."""
+    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)   # 3x quicker to build here
+    found = tree(x[targets]).sparse_distance_matrix(tree(x), h, output_type="ndarray")
+    return coo_matrix((found["v"], (found["i"], found["j"])), shape=(len(targets), len(x)))
+
+
+def kernel_sums(pairs: coo_matrix, weights: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """sum_j weight_ij values_j for each target i, the weights given per stored pair."""
+    return coo_matrix((weights, (pairs.row, pairs.col)), shape=pairs.shape) @ values
 
 
 def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, pairs: coo_matrix | None = None) -> np.ndarray:
     """Shepard densities of the particles `targets` (indices into x) from all particles x with
     densities rho, equal masses, kernel cutoff h."""
     pairs = pairs_within(x, targets, h) if pairs is None else pairs
-    w = lucy(pairs.data / h)
-    return np.bincount(pairs.row, w, len(targets)) / np.bincount(pairs.row, w / rho[pairs.col], len(targets))
+    sums = kernel_sums(pairs, lucy(pairs.data / h), np.stack([np.ones(len(x)), 1 / rho], axis=1))
+    return sums[:, 0] / sums[:, 1]
 
 
 def lattice_sum(spacings, h: float) -> float:
@@ -81,7 +90,7 @@ def summation(x: np.ndarray, targets: np.ndarray, h: float, rho0: float, referen
     """Kernel-summation densities of the particles `targets` from all particles x (equal masses):
     rho0 x their kernel sum over `reference`, the perfect lattice's (lattice_sum)."""
     pairs = pairs_within(x, targets, h) if pairs is None else pairs
-    return rho0 * np.bincount(pairs.row, lucy(pairs.data / h), len(targets)) / reference
+    return rho0 * kernel_sums(pairs, lucy(pairs.data / h), np.ones(len(x))) / reference
 
 
 def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
@@ -89,13 +98,14 @@ def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: f
     """The Fickian shifts [length] of the particles `targets`: -coefficient h^2 grad C, C the kernel sum of
     the neighbours' volumes mass / rho, each shift's length at most `cap`. `walls`: (axis, lo, hi) of the
     planes bounding the fluid; within h of one only the components along it are kept (shifted across
-    it, the fluid left the walls: a duct's flow sped up by 0.8% in 232 us, 0.1% without, stability.md)."""
+    it, the fluid left the walls: a duct's flow sped up by 0.8% in 232 us, 0.1% without, stability.md).
+    Next to a body the whole shift is kept: kept along its surface only, the held lift fell (docs/lift.md)."""
     pairs = pairs_within(x, targets, h) if pairs is None else pairs
-    q = pairs.data / h
-    weight = -LUCY_GRADIENT * (1 - q) ** 2 / h**5 * mass / rho[pairs.col]
-    apart = x[targets][pairs.row] - x[pairs.col]
-    gradient = np.stack([np.bincount(pairs.row, weight * apart[:, k], len(targets)) for k in range(3)], axis=1)
-    moves = -coefficient * h**2 * gradient
+    # grad C_i = -LUCY_GRADIENT / h^5 sum_j (1 - q_ij)^2 V_j (x_i - x_j) = -LUCY_GRADIENT / h^5 (x_i S_i - M_i),
+    # S_i = sum_j (1 - q_ij)^2 V_j and M_i = sum_j (1 - q_ij)^2 V_j x_j: one sparse product, no per-pair x_i - x_j
+    volume = mass / rho
+    sums = kernel_sums(pairs, (1 - pairs.data / h) ** 2, np.column_stack([volume, volume[:, None] * x]))
+    moves = coefficient * h**2 * LUCY_GRADIENT / h**5 * (x[targets] * sums[:, :1] - sums[:, 1:])
     for axis, lo, hi in walls:
         moves[(x[targets, axis] - lo < h) | (hi - x[targets, axis] < h), axis] = 0.0
     length = np.linalg.norm(moves, axis=1)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sph_case import lammps as sph
-from sph_case.regularise import lattice_sum, lucy, pairs_within, shepard, shift, split_deck, summation
+from sph_case.regularise import lattice_sum, lucy, shepard, shift, split_deck, summation
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -70,8 +70,7 @@ def test_summation_keeps_a_lattice_at_rho0_and_sees_a_gap_that_shepard_does_not(
 
 
 def concentration_spread(x, inside):
-    pairs = pairs_within(x, inside, H)
-    c = np.bincount(pairs.row, (1 + 3 * pairs.data / H) * (1 - pairs.data / H) ** 3, len(inside))
+    c = summation(x, inside, H, 1.0, 1.0)
     return np.std(c) / np.mean(c)
 
 
