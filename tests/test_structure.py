@@ -111,12 +111,15 @@ def stub():
 
         runs = []
 
-        def run(self, scene, run_dir, np_ranks=1, say=print):
-            self.runs.append(scene["flow.target"])
+        def run(self, scene, run_dir, np_ranks=1, say=print, resume=False):
+            self.runs.append(("resumed to", scene.end_time) if resume else scene["flow.target"])
             record = RunRecord(method="counter", counts={"cells": scene["counter.cells"]})
             with outcome(record):
                 value = scene["flow.target"] * (1 + 1 / scene["counter.cells"] ** 2)
             return record, {"value": value}
+
+        def resumes(self, scene, run_dir):
+            return (Path(run_dir) / "checkpoint").exists()
 
         def bench_levels(self, scene):
             return [(f"n{int(n)}", {"counter.cells": int(n)}, 1 / n) for n in scene["bench.counter_cells"]]
@@ -179,6 +182,23 @@ def test_a_scene_of_cases_runs_one_case_alone_and_resumes_the_rest(stub, tmp_pat
     (out / "counter/t3/summary.json").write_text(json.dumps(stored))
     assert main(["compare", str(scene_file), "--out", str(out), "--resume"]) == 0 and stub.runs == runs
     assert main(["compare", str(scene_file), "--out", str(out), "--resume", "--set", "fluid.density=998"]) == 2
+
+
+def test_a_finished_run_resumed_with_a_longer_end_time_goes_on_from_its_checkpoint(stub, tmp_path, capsys):
+    scene_file = tmp_path / "target.toml"
+    scene_file.write_text('[channel]\nwidth = 1e-5\nheight = 1e-5\nlength = 1e-5\n[flow]\nkind = "target"\n'
+                          'target = 2.0\n[run]\nend_time = 1e-3\n[compare]\nmethods = ["counter"]\n')
+    out = str(tmp_path / "run")
+    again = lambda *more: main(["run", str(scene_file), "--method", "counter", "--out", out, "--resume", *more])
+    assert main(["run", str(scene_file), "--method", "counter", "--out", out]) == 0 and stub.runs == [2.0]
+    assert again("--set", "run.end_time=2e-3") == 2                    # no checkpoint to go on from
+    assert "was run with run.end_time = 0.001, not 0.002" in capsys.readouterr().err
+    (Path(out) / "checkpoint").write_text("")
+    assert again() == 0 and stub.runs == [2.0]                          # the same end: read back
+    assert again("--set", "run.end_time=2e-3") == 0 and stub.runs[-1] == ("resumed to", 2e-3)
+    assert "continuing from its checkpoint to 0.002 s" in capsys.readouterr().err
+    assert again("--set", "run.end_time=1e-3") == 2                    # never shortened
+    assert again("--set", "run.end_time=3e-3", "--set", "counter.cells=16") == 2    # nor anything else changed
 
 
 def test_bench_and_stability_on_a_stub_engine_refuse_before_running(stub, tmp_path, capsys):

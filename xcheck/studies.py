@@ -71,7 +71,8 @@ STUDY_SECTIONS = ("compare", "bench", "stability")     # settings of studies, no
 
 def finished(run_dir: Path, scene, eng):
     """(record, result) of a finished run of this scene in run_dir, or None where there is none.
-    A folder run with other settings is refused (resume never mixes scenes); one whose run did
+    A folder run with other settings is refused (resume never mixes scenes), but for a longer
+    run.end_time where the engine resumes from a checkpoint: that run goes on. One whose run did
     not finish is left to continue where its engine resumes from a checkpoint, else moved
     aside, logs kept, for the rerun."""
     path = Path(run_dir) / "summary.json"
@@ -81,6 +82,7 @@ def finished(run_dir: Path, scene, eng):
     done = summary.get("status") == "ok" and "result" in summary
     # only a run that was stopped from outside continues; one that blew up or failed is rerun
     resumable = summary.get("status") in ("interrupted", "running", None) and eng.resumes(scene, run_dir)
+    extended = False
     if (done or resumable) and "scene" in summary:
         stored, wanted = summary["scene"]["values"], json.loads(json.dumps(records.clean(scene.values)))
         # another engine's settings do not change this engine's run, nor a key added since at its default
@@ -88,9 +90,16 @@ def finished(run_dir: Path, scene, eng):
         newer = {k for k in set(wanted) - set(stored) if wanted[k] == scenes.SCHEMA[k].default}
         changed = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k)
                          and k.split(".")[0] not in ignored and k not in newer)
-        if changed:
+        # a longer run.end_time goes on from the newest checkpoint (a run extended in place)
+        ends = stored.get("run.end_time"), wanted.get("run.end_time")
+        extended = (changed == ["run.end_time"] and all(isinstance(v, (int, float)) for v in ends)
+                    and ends[1] > ends[0] and eng.resumes(scene, run_dir))
+        if changed and not extended:
             raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
+    if extended:
+        say(f"resume: {run_dir} was run to run.end_time = {ends[0]:g} s; continuing from its checkpoint to {ends[1]:g} s")
+        return None
     if done:
         return records.RunRecord(**summary["record"]), summary["result"]
     if resumable:
