@@ -197,6 +197,8 @@ def test_a_finished_run_resumed_with_a_longer_end_time_goes_on_from_its_checkpoi
     assert again() == 0 and stub.runs == [2.0]                          # the same end: read back
     assert again("--set", "run.end_time=2e-3") == 0 and stub.runs[-1] == ("resumed to", 2e-3)
     assert "continuing from its checkpoint to 0.002 s" in capsys.readouterr().err
+    kept = json.loads((Path(out) / "summary.part1.json").read_text())          # the first run's, not overwritten
+    assert kept["status"] == "ok" and kept["scene"]["values"]["run.end_time"] == 1e-3
     assert again("--set", "run.end_time=1e-3") == 2                    # never shortened
     assert again("--set", "run.end_time=3e-3", "--set", "counter.cells=16") == 2    # nor anything else changed
 

@@ -97,8 +97,11 @@ def finished(run_dir: Path, scene, eng):
         if changed and not extended:
             raise records.RunDirError(f"--resume: {run_dir} was run with {changed[0]} = {stored.get(changed[0])!r}, "
                                       f"not {wanted.get(changed[0])!r}: choose another --out")
-    if extended:
-        say(f"resume: {run_dir} was run to run.end_time = {ends[0]:g} s; continuing from its checkpoint to {ends[1]:g} s")
+    if extended:         # its summary is kept beside the run that goes on, as the engines keep their logs
+        kept = path.with_name(f"summary.part{1 + len(list(path.parent.glob('summary.part*.json')))}.json")
+        path.rename(kept)
+        say(f"resume: {run_dir} was run to run.end_time = {ends[0]:g} s (its summary now {kept.name}); "
+            f"continuing from its checkpoint to {ends[1]:g} s")
         return None
     if done:
         return records.RunRecord(**summary["record"]), summary["result"]
