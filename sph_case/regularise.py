@@ -60,7 +60,7 @@ def lucy(q: np.ndarray) -> np.ndarray:
 def pairs_within(x: np.ndarray, targets: np.ndarray, h: float) -> coo_matrix:
     """Each target's neighbours within h among all of x, itself included (row: index into targets,
     col: index into x, data: distance, stored even where it is zero)."""
-    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)   # 3x quicker to build here
+    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)   # 2.6x quicker to build here (measured)
     found = tree(x[targets]).sparse_distance_matrix(tree(x), h, output_type="ndarray")
     return coo_matrix((found["v"], (found["i"], found["j"])), shape=(len(targets), len(x)))
 
