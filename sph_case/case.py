@@ -172,14 +172,22 @@ class Sph(Engine, method="sph"):
     def plan(self, scene) -> dict:
         """Atoms, time step and steps to run.end_time (an upper bound where the run stops on a
         criterion), and the core-hours they take at the measured PLAN_THROUGHPUT (less the driver's
-        REGULARISE_SHARE where the deck has a density filter or a particle shift)."""
+        REGULARISE_SHARE where the deck has a density filter or a particle shift); for a free particle,
+        whether a turn in place keeps it the kernel's reach from the walls."""
         lay, step = layout(scene), dt(scene)
         steps = math.ceil(scene.end_time / step)
         throughput = PLAN_THROUGHPUT * (1 - REGULARISE_SHARE if regularised(scene) else 1)
-        return {"atoms": lay.atoms, "dt_s": step, "steps_to_end_time": steps,
-                "core_hours_to_end_time": lay.atoms * steps / throughput / 3600,
-                "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / throughput / 3600,
-                "throughput_per_core": throughput}
+        out = {"atoms": lay.atoms, "dt_s": step, "steps_to_end_time": steps,
+               "core_hours_to_end_time": lay.atoms * steps / throughput / 3600,
+               "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / throughput / 3600,
+               "throughput_per_core": throughput}
+        if scene.observable == "trajectory":
+            # a turning particle sweeps the sphere of its semi-major axis: a gap below the kernel's reach
+            # there is under-resolved (the scaled campaign's 12.8 um prolate passed the wall at 0.22 um)
+            sweep = min(min(scene.wall_gaps([axes[0]] * 3, centre)) for axes, centre in scene.releases())
+            out.update(sweep_wall_gap_m=sweep, kernel_reach_m=h(scene) - spacing(scene),
+                       sweep_resolved="yes" if sweep >= h(scene) - spacing(scene) else "no")
+        return out
 
     def resumes(self, scene, run_dir) -> bool:
         """A migration run continues from its newest checkpoint."""

@@ -220,6 +220,19 @@ def test_the_plan_charges_the_density_filter_its_measured_share():
     assert filtered["core_hours_per_simulated_ms"] == pytest.approx(stock["core_hours_per_simulated_ms"] / (1 - REGULARISE_SHARE))
 
 
+def test_the_plan_says_whether_a_turn_in_place_leaves_the_kernel_s_reach_to_the_walls():
+    """A tumbling particle sweeps the sphere of its semi-major axis: the scaled campaign's 12.8 um prolate
+    released 6.667 um above the wall leaves 0.267 um (it passed the wall at 0.22 um, docs/migration.md),
+    below h - dx = 1 um; the 6.0 um one 3.667 um."""
+    cases = dict(load("migration_scaled.toml").cases())
+    plan = {label: ENGINES["sph"].plan(load("migration_scaled.toml", *[f"{k}={v}" for k, v in cases[label].items()]))
+            for label in ("L12.8um-ar3-y16.67-z6.667", "L6um-ar3-y16.67-z6.667")}
+    tight, roomy = plan["L12.8um-ar3-y16.67-z6.667"], plan["L6um-ar3-y16.67-z6.667"]
+    assert tight["sweep_wall_gap_m"] == pytest.approx(6.667e-6 - 6.4e-6) and tight["sweep_resolved"] == "no"
+    assert roomy["sweep_wall_gap_m"] == pytest.approx(6.667e-6 - 3.0e-6) and roomy["sweep_resolved"] == "yes"
+    assert tight["kernel_reach_m"] == pytest.approx(1.0e-6)
+
+
 @pytest.mark.parametrize("name", ["migration_reference.toml", "migration_scaled.toml"])   # H = 25 / 16.67 um
 def test_every_case_of_a_campaign_validates_with_a_cost(capsys, name):
     cases = load(name).cases()
