@@ -185,8 +185,8 @@ class Sph(Engine, method="sph"):
             # a turning particle sweeps the sphere of its semi-major axis: a gap below the kernel's reach
             # there is under-resolved (the scaled campaign's 12.8 um prolate passed the wall at 0.22 um)
             sweep = min(min(scene.wall_gaps([axes[0]] * 3, centre)) for axes, centre in scene.releases())
-            out.update(sweep_wall_gap_m=sweep, kernel_reach_m=h(scene) - spacing(scene),
-                       sweep_resolved="yes" if sweep >= h(scene) - spacing(scene) else "no")
+            reach = h(scene) - spacing(scene)
+            out.update(sweep_wall_gap_m=sweep, kernel_reach_m=reach, sweep_resolved="yes" if sweep >= reach else "no")
         return out
 
     def resumes(self, scene, run_dir) -> bool:

@@ -224,10 +224,10 @@ def test_the_plan_says_whether_a_turn_in_place_leaves_the_kernel_s_reach_to_the_
     """A tumbling particle sweeps the sphere of its semi-major axis: the scaled campaign's 12.8 um prolate
     released 6.667 um above the wall leaves 0.267 um (it passed the wall at 0.22 um, docs/migration.md),
     below h - dx = 1 um; the 6.0 um one 3.667 um."""
-    cases = dict(load("migration_scaled.toml").cases())
-    plan = {label: ENGINES["sph"].plan(load("migration_scaled.toml", *[f"{k}={v}" for k, v in cases[label].items()]))
-            for label in ("L12.8um-ar3-y16.67-z6.667", "L6um-ar3-y16.67-z6.667")}
-    tight, roomy = plan["L12.8um-ar3-y16.67-z6.667"], plan["L6um-ar3-y16.67-z6.667"]
+    campaign = load("migration_scaled.toml")
+    cases = dict(campaign.cases())
+    tight, roomy = (ENGINES["sph"].plan(campaign.with_values(cases[label]))
+                    for label in ("L12.8um-ar3-y16.67-z6.667", "L6um-ar3-y16.67-z6.667"))
     assert tight["sweep_wall_gap_m"] == pytest.approx(6.667e-6 - 6.4e-6) and tight["sweep_resolved"] == "no"
     assert roomy["sweep_wall_gap_m"] == pytest.approx(6.667e-6 - 3.0e-6) and roomy["sweep_resolved"] == "yes"
     assert tight["kernel_reach_m"] == pytest.approx(1.0e-6)
