@@ -17,10 +17,11 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
 - sph.particle_shift = fickian: each fluid particle is moved down the gradient of the particles'
   kernel concentration C_i = sum_j (m_j / rho_j) W_ij, dr_i = -D grad C_i (Lind et al. 2012), with
   D = sph.shift_coefficient x h^2 per call, each shift at most SHIFT_CAP lattice spacings, and within
-  h of a wall only along it. Wall and body particles count in C, so the fluid next to them is
-  evened out too; they never move. On a regular lattice grad C = 0. Fluid that passes a
-  body is left depleted and layered next to its surface and, without the shift, brings that back
-  round the periodic box (docs/lift.md).
+  h of a wall only along it; only the part of h |grad C| above SHIFT_DEADBAND moves a particle (the
+  planes of a sheared lattice, sliding past one another, have less, and shifted by it they pair up).
+  Wall and body particles count in C, so the fluid next to them is evened out too; they never move.
+  On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
+  surface and, without the shift, brings that back round the periodic box (docs/lift.md).
 
 The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
 correction declares `fix regularise all external pf/callback N 1` (plain `lmp` then stops with
@@ -48,6 +49,12 @@ from scipy.spatial import cKDTree
 FIX_ID = "regularise"
 FLUID_TYPE = 1
 LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADIENT (1 - q)^2 / h^5 (x_i - x_j)
+# a soft threshold: the shift moves a particle by the part of h |grad C| above this. Lattice planes sliding
+# past one another in a curved shear have up to 0.0066 (their registry; a jitter of 0.01 dx gives 0.006 on
+# average, 0.05 dx 0.03). Shifted by it, a sheared lattice pairs up and its Morris viscosity falls (a
+# Kolmogorov flow's by 0.6% in 180 us and 4.8% in 480 us; a duct's flow speeds up by 1.3% in 244 us;
+# docs/stability.md). The disorder a body leaves is larger and is evened out as before.
+SHIFT_DEADBAND = 0.01
 SHIFT_CAP = 0.1                     # the largest shift per call, in lattice spacings
 
 
@@ -94,18 +101,23 @@ def summation(x: np.ndarray, targets: np.ndarray, h: float, rho0: float, referen
 
 
 def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
-          cap: float, pairs: coo_matrix | None = None, walls: tuple = ()) -> np.ndarray:
+          cap: float, pairs: coo_matrix | None = None, walls: tuple = (),
+          deadband: float = SHIFT_DEADBAND) -> np.ndarray:
     """The Fickian shifts [length] of the particles `targets`: -coefficient h^2 grad C, C the kernel sum of
     the neighbours' volumes mass / rho, each shift's length at most `cap`. `walls`: (axis, lo, hi) of the
     planes bounding the fluid; within h of one only the components along it are kept (shifted across
     it, the fluid left the walls: a duct's flow sped up by 0.8% in 232 us, 0.1% without, stability.md).
+    Only the part of grad C above `deadband` / h moves a particle (a sheared lattice is not shifted).
     Next to a body the whole shift is kept: kept along its surface only, the held lift fell (docs/lift.md)."""
     pairs = pairs_within(x, targets, h) if pairs is None else pairs
     # grad C_i = -LUCY_GRADIENT / h^5 sum_j (1 - q_ij)^2 V_j (x_i - x_j) = -LUCY_GRADIENT / h^5 (x_i S_i - M_i),
     # S_i = sum_j (1 - q_ij)^2 V_j and M_i = sum_j (1 - q_ij)^2 V_j x_j: one sparse product, no per-pair x_i - x_j
     volume = mass / rho
     sums = kernel_sums(pairs, (1 - pairs.data / h) ** 2, np.column_stack([volume, volume[:, None] * x]))
-    moves = coefficient * h**2 * LUCY_GRADIENT / h**5 * (x[targets] * sums[:, :1] - sums[:, 1:])
+    gradient = LUCY_GRADIENT / h**5 * (x[targets] * sums[:, :1] - sums[:, 1:])
+    size = np.linalg.norm(gradient, axis=1)
+    kept = np.maximum(size - deadband / h, 0.0) / np.maximum(size, 1e-300)
+    moves = coefficient * h**2 * gradient * kept[:, None]
     for axis, lo, hi in walls:
         moves[(x[targets, axis] - lo < h) | (hi - x[targets, axis] < h), axis] = 0.0
     length = np.linalg.norm(moves, axis=1)

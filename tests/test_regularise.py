@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sph_case import lammps as sph
-from sph_case.regularise import lattice_sum, lucy, shepard, shift, split_deck, summation
+from sph_case.regularise import SHIFT_DEADBAND, lattice_sum, lucy, shepard, shift, split_deck, summation
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -105,9 +105,23 @@ def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away(
     before, start = concentration_spread(x, inside), x[inside].copy()
     for _ in range(20):
         x[inside] += shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)
-    assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0241 -> 0.0027
+    assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0241 -> 0.0035 (0.0027 without the dead band)
     assert np.abs(np.mean(x[inside] - start, axis=0)).max() < 0.01 * DX
     assert np.linalg.norm(x[inside] - start, axis=1).max() < 0.5 * DX      # measured 0.27 dx; the caps allow 2
+
+
+def test_a_sheared_lattice_is_not_shifted_though_its_sliding_planes_give_a_gradient():
+    """Planes slid along x by a curved shear (each by its own fraction of a spacing, as a Kolmogorov
+    flow leaves them): their registry gives grad C a size below the dead band; shifted by it anyway, a
+    sheared lattice pairs up and its viscosity falls (docs/stability.md)."""
+    x = lattice()
+    inside = interior(x, 2 * H)
+    x[:, 0] += np.mod(4 * DX * np.sin(2 * np.pi * x[:, 2] / (16 * DX)), DX)
+    rho = np.ones(len(x))
+    registry = shift(x, rho, inside, H, DX**3, 0.12, 0.1 * DX, deadband=0.0)
+    size = np.linalg.norm(registry, axis=1) / (0.12 * H**2) * H           # h |grad C|
+    assert 0.003 < size.max() < SHIFT_DEADBAND                             # measured 0.0066
+    assert np.abs(shift(x, rho, inside, H, DX**3, 0.12, 0.1 * DX)).max() == 0.0
 
 
 def test_the_deck_is_split_at_its_first_run_and_a_regularised_deck_runs_under_the_driver(tmp_path):
