@@ -156,8 +156,9 @@ def particle_mass(scene, lay: Layout) -> float:
 
 
 def regularised(scene) -> bool:
-    """Whether the deck calls sph_case/regularise.py (a density filter or a particle shift)."""
-    return scene["sph.density_filter"] != "none" or scene["sph.particle_shift"] != "none"
+    """Whether the deck runs through sph_case/regularise.py (a density filter, a particle shift or a remesh)."""
+    return (scene["sph.density_filter"] != "none" or scene["sph.particle_shift"] != "none"
+            or scene["sph.remesh_every"] > 0)
 
 
 def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
@@ -178,6 +179,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
         "disorder": f"{scene['sph.initial_disorder']:g}",
+        "remesh_chunks": "0",           # a lift deck's plan sets it (sph.remesh_every)
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",

@@ -26,6 +26,7 @@ HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with va
 BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
 WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
 REGULARISE = re.compile(r"^XCHECK regularise calls (\d+) seconds (\S+) of (\S+)")
+REMESHED = re.compile(r"^XCHECK remeshed fluid_vx (\S+) (\S+) seconds (\S+)")
 REGULARISED = re.compile(r"^variable\s+regularise\s+index\s+yes\s*$", re.M)
 
 
@@ -42,6 +43,7 @@ class LogParser:
         self.checks: list[tuple] = []
         self.body = None
         self.regularise: dict = {}
+        self.remeshes: list[tuple] = []         # the fluid's mean velocity before and after, seconds taken
         self.errors: list[str] = []
         self.markers: set[str] = set()
         self.halted = 0
@@ -64,6 +66,8 @@ class LogParser:
                     self.checks.append(tuple(float(v) for v in m.groups()))
                 elif m := BODY.match(line):
                     self.body = tuple(float(v) for v in m.groups())
+                elif m := REMESHED.match(line):
+                    self.remeshes.append(tuple(float(v) for v in m.groups()))
                 elif m := REGULARISE.match(line):
                     self.regularise = {"regularise_calls": int(m[1]), "regularise_seconds": float(m[2]),
                                        "regularise_share": float(m[2]) / max(float(m[3]), 1e-9)}
@@ -103,6 +107,9 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
             "lost_atoms": int(col["Atoms"][0] - col["Atoms"][-1])})
     record.diagnostics["lammps_wall_time_s"] = parsed.wall_time
     record.diagnostics.update(parsed.regularise)
+    if parsed.remeshes:
+        record.diagnostics["remeshes"] = len(parsed.remeshes)
+        record.diagnostics["remesh_fluid_velocity_change"] = max(abs(b / a - 1) for a, b, _ in parsed.remeshes)
     nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
     if parsed.halted or parsed.lost or nan:
         symptoms = []

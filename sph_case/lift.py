@@ -21,7 +21,8 @@ def write_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
     lay = layout(scene)
     check = LIFT_SAMPLE_STEPS * max(1, math.ceil(scene.decay_time / dt(scene) / LIFT_SAMPLE_STEPS))
     plan = {"check_every": check, "progress_every": LIFT_SAMPLE_STEPS,
-            "max_chunks": max(2, math.ceil(scene.end_time / (check * dt(scene))))}
+            "max_chunks": max(2, math.ceil(scene.end_time / (check * dt(scene)))),
+            "remesh_chunks": max(1, round(scene["sph.remesh_every"] / (check * dt(scene)))) if scene["sph.remesh_every"] else 0}
     velocity, spin = scene.undisturbed(scene["particle.center"])
     extra = {**body_variables(scene, lay), "g": f"{scene.body_force * units.ACCELERATION:.10g}",
              "body_u": f"{velocity * units.VELOCITY:.10g}", "omega_y": f"{spin[1] / units.TIME:.10g}",

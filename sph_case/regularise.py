@@ -1,6 +1,6 @@
 """Particle regularisation of the SPH fluid, every N steps of an ordinary xcheck deck: a density
 re-initialisation (Shepard or kernel summation) and a Fickian particle shift, from Python through
-`fix external`.
+`fix external`; and a remesh onto the starting lattice between runs.
 
 The stock SPH package integrates each particle's density by the continuity equation and moves each
 particle with its velocity; nothing pulls either back to order. Two corrections, each optional:
@@ -23,6 +23,18 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
   surface and, without the shift, brings that back round the periodic box (docs/lift.md).
 
+Between runs, a third correction for a held body (a lift deck):
+
+- sph.remesh_every: every this many of the deck's stop-check chunks the particles are put back where
+  the deck started them: the fluid on its lattice sites, with velocities and densities the quadratic
+  moving-least-squares fit of the old fluid's (exact on a parabolic profile, which a Shepard average
+  smooths by about 1% of the flow rate here), the walls as they were, and the body on its own sites
+  with its rigid motion, the whole state moved along the periodic x first so that the body sits where
+  it started. The body's rigid fix is set up again from its particles at the next run. Put back on
+  the lattice with the flow it had, a held sphere whose lift had fallen from about 1.7 to 0.0-0.8
+  has its first lift again (docs/lift.md): what SPH carries round the box and what lowers the lift
+  is the particles' arrangement, not the flow they carry.
+
 The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
 correction declares `fix regularise all external pf/callback N 1` (plain `lmp` then stops with
 "callback function not set", never runs uncorrected), and this driver runs the deck through the
@@ -30,12 +42,14 @@ wheel's `lammps` module with the callback set:
 
     mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.regularise in.lift.lmp [lmp options]
 
-Each rank corrects its own fluid particles with its ghosts (LAMMPS' ghosts reach the cutoff plus
+The remesh instead runs between the deck's runs, on all particles gathered on every rank. Each rank
+corrects its own fluid particles with its ghosts (LAMMPS' ghosts reach the cutoff plus
 the skin), one pair search for both corrections, no communication added: the ghosts' densities and
 positions are half a step old, and a moved particle's ghosts follow at the next step's exchange.
 """
 from __future__ import annotations
 
+import ctypes
 import re
 import sys
 import time
@@ -48,6 +62,8 @@ from scipy.spatial import cKDTree
 
 FIX_ID = "regularise"
 FLUID_TYPE = 1
+BODY_TYPE = 3
+IMAGE_MAX, IMAGE_BITS = 512, 10     # LAMMPS' packing of a 32-bit image flag (lmptype.h, not LAMMPS_BIGBIG)
 LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADIENT (1 - q)^2 / h^5 (x_i - x_j)
 # a soft threshold: the shift moves a particle by the part of h |grad C| above this. Lattice planes sliding
 # past one another in a curved shear have up to 0.0066 (their registry; a jitter of 0.01 dx gives 0.006 on
@@ -139,6 +155,26 @@ def split_deck(text: str) -> tuple[str, str]:
     return head, rest
 
 
+def quadratic_fit(sources: np.ndarray, values: np.ndarray, targets: np.ndarray, h: float) -> np.ndarray:
+    """Moving-least-squares values (n_targets, k) at the points `targets` from particles at `sources`
+    carrying `values` (n_sources, k): at each target the quadratic that fits its neighbours within h
+    best in Lucy-weighted least squares, taken at the target. Exact on any quadratic field."""
+    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)
+    found = tree(targets).sparse_distance_matrix(tree(sources), h, output_type="ndarray")
+    rows, cols = found["i"], found["j"]
+    d = (sources[cols] - targets[rows]) / h
+    w = lucy(found["v"] / h)
+    basis = np.column_stack([np.ones(len(d)), d, d**2, d[:, 0] * d[:, 1], d[:, 1] * d[:, 2], d[:, 0] * d[:, 2]])
+    n, m = len(targets), basis.shape[1]
+    normal = np.empty((n, m, m))
+    for a in range(m):
+        for b in range(a, m):
+            normal[:, a, b] = normal[:, b, a] = np.bincount(rows, w * basis[:, a] * basis[:, b], n)
+    right = np.stack([np.stack([np.bincount(rows, w * basis[:, a] * values[cols, k], n) for k in range(values.shape[1])], -1)
+                      for a in range(m)], 1)
+    return np.linalg.solve(normal, right)[:, 0, :]
+
+
 class Regulariser:
     """The fix's callback: the deck's corrections on the rank's particles every call, once per step."""
 
@@ -157,7 +193,8 @@ class Regulariser:
             self.walls.append((1, number("fluid_ylo"), number("fluid_yhi")))
 
     def __call__(self, caller, step, nlocal, tag, x, f):
-        if step == self.last_step:      # a run's set-up repeats the previous run's last step
+        # a run's set-up repeats the previous run's last step; a deck that only remeshes has nothing to do here
+        if step == self.last_step or (self.density == "none" and not self.shift):
             return
         try:
             start = time.perf_counter()
@@ -186,6 +223,73 @@ class Regulariser:
             MPI.COMM_WORLD.Abort(1)
 
 
+class Remesher:
+    """sph.remesh_every: the deck's chunk loop run `chunks` chunks at a time, the particles put back on
+    the deck's starting positions in between (module docstring). The deck holds one rigid body, fix
+    `body`, periodic along x."""
+
+    def __init__(self, lmp, chunks: int):
+        self.lmp, self.chunks, self.count, self.seconds = lmp, chunks, 0, 0.0
+        self.n = lmp.get_natoms()
+        self.start, _, _, self.types = self.gather()
+        self.h, self.box_x = float(lmp.extract_variable("h")), float(lmp.extract_variable("box_x"))
+        self.body, self.fluid = self.types == BODY_TYPE, self.types == FLUID_TYPE
+        self.centre = self.start[self.body].mean(axis=0)
+        lmp.command("variable remesh_body_x equal f_body[1][1]")
+
+    def gather(self):
+        get = lambda name, kind, k: np.ctypeslib.as_array(self.lmp.gather_atoms(name, kind, k)).copy()
+        return get("x", 1, 3).reshape(self.n, 3), get("v", 1, 3).reshape(self.n, 3), get("rho", 1, 1), get("type", 0, 1)
+
+    def scatter(self, name: str, values: np.ndarray) -> None:
+        data = np.ascontiguousarray(values, dtype=np.float64)
+        self.lmp.scatter_atoms(name, 1, 1 if data.ndim == 1 else 3, data.ravel().ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+
+    def run(self, runs_file: Path) -> None:
+        total, stop = int(self.lmp.extract_variable("max_chunks")), Path(self.lmp.extract_variable("stop_file"))
+        done = 0
+        while True:
+            chunks = min(self.chunks, total - done)
+            self.lmp.command("variable max_chunks delete")
+            self.lmp.command(f"variable max_chunks index {chunks}")
+            self.lmp.file(str(runs_file))
+            done += chunks
+            if done >= total or stop.exists():
+                return
+            self.remesh()
+
+    def remesh(self) -> None:
+        start = time.perf_counter()
+        x, v, rho, types = self.gather()
+        if not np.array_equal(types, self.types):
+            raise RuntimeError("remesh: the particles' types changed since the deck's set-up")
+        x[:, 0] = (x[:, 0] + self.centre[0] - float(self.lmp.extract_variable("remesh_body_x")) % self.box_x) % self.box_x
+        r = x[self.body] - x[self.body].mean(axis=0)
+        u = v[self.body].mean(axis=0)
+        omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[self.body] - u).sum(axis=0))
+        new_v, new_rho = np.zeros_like(v), rho.copy()
+        new_v[self.body] = u + np.cross(omega, self.start[self.body] - self.centre)
+        fluid = np.flatnonzero(self.fluid)
+        ends = [(fluid[x[fluid, 0] < self.h], self.box_x), (fluid[x[fluid, 0] > self.box_x - self.h], -self.box_x)]
+        sources = np.vstack([x[fluid]] + [x[i] + [shift, 0, 0] for i, shift in ends])
+        carried = np.column_stack([v, rho])
+        carried = np.vstack([carried[fluid]] + [carried[i] for i, _ in ends])
+        fitted = quadratic_fit(sources, carried, self.start[fluid], self.h)
+        new_v[fluid], new_rho[fluid] = fitted[:, :3], fitted[:, 3]
+        self.scatter("x", self.start)
+        self.scatter("v", new_v)
+        self.scatter("vest", new_v)     # the pair style's viscous term reads vest, else the old particles' at set-up
+        self.scatter("rho", new_rho)
+        # image flags (0, 0, 0) packed, so that the rigid fix unwraps the re-made body in one box (`set ... image`
+        # segfaults here after a run)
+        zero = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int32)
+        self.lmp.scatter_atoms("image", 0, 1, zero.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+        self.count += 1
+        self.seconds += time.perf_counter() - start
+        self.lmp.command(f'print "XCHECK remeshed fluid_vx {v[fluid, 0].mean():.8g} {new_v[fluid, 0].mean():.8g} '
+                         f'seconds {time.perf_counter() - start:.3f}"')
+
+
 def main(argv: list[str]) -> int:
     from mpi4py import MPI          # first: LAMMPS then runs on MPI_COMM_WORLD
     from lammps import lammps
@@ -198,9 +302,15 @@ def main(argv: list[str]) -> int:
     lmp.file(str(setup_file))
     callback = Regulariser(lmp)
     lmp.set_fix_external_callback(FIX_ID, callback)
+    remesh_chunks = int(lmp.extract_variable("remesh_chunks"))
+    remesher = Remesher(lmp, remesh_chunks) if remesh_chunks > 0 else None
     start = time.perf_counter()
-    lmp.file(str(runs_file))
-    seconds = MPI.COMM_WORLD.allreduce(callback.seconds, op=MPI.MAX)
+    if remesher is None:
+        lmp.file(str(runs_file))
+    else:
+        remesher.run(runs_file)
+    seconds = callback.seconds + (remesher.seconds if remesher else 0.0)
+    seconds = MPI.COMM_WORLD.allreduce(seconds, op=MPI.MAX)
     elapsed = MPI.COMM_WORLD.allreduce(time.perf_counter() - start, op=MPI.MAX)
     lmp.command(f'print "XCHECK regularise calls {callback.calls} seconds {seconds:.3f} of {elapsed:.3f}"')
     lmp.close()

@@ -337,6 +337,21 @@ def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp
     assert "end_time reached before lift.standard_error" in summary(tmp_path)["record"]["message"]
 
 
+def test_sph_remeshed_lift_keeps_the_flow_rate_and_still_points_outward(tmp_path):
+    """sph.remesh_every = one decay time: the held sphere at 0.3 and its fluid put back on the lattice
+    twice. The quadratic fit keeps the fluid's mean velocity across each remesh within 0.1% (a kernel
+    average would lower it by about 1%, the parabola's curvature), the lift stays outward beyond three
+    standard errors and the body moves with the flow (within 3% of the undisturbed velocity)."""
+    held = load("lift_sphere.toml", *LIFT_SPH, "lift.positions=[0.3]", "compare.methods=['sph']")
+    scene = held.with_values({"sph.remesh_every": 1.01 * held.decay_time})
+    record, between = run_method(scene, "sph", tmp_path, np_ranks=2)
+    assert record.status == "ok", record.message
+    d = summary(tmp_path)["record"]["diagnostics"]
+    assert d["remeshes"] == 2 and d["remesh_fluid_velocity_change"] < 1e-3
+    assert between["c_l"] > 3 * between["error"] and d["density_spread"] < 0.1
+    assert d["body_velocity_m_s"] == pytest.approx(d["undisturbed_velocity_m_s"], rel=0.03)
+
+
 SETUP_POSITIONS = """
 import sys
 import numpy as np

@@ -1,12 +1,14 @@
 """The particle regularisation (sph_case/regularise.py): the Shepard and summation density
-re-initialisations and the Fickian particle shift on lattices with a known answer, and the command such a deck is run with."""
+re-initialisations, the Fickian particle shift and the remesh's fit on lattices with a known answer,
+and the command such a deck is run with."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sph_case import lammps as sph
-from sph_case.regularise import SHIFT_DEADBAND, lattice_sum, lucy, shepard, shift, split_deck, summation
+from sph_case.regularise import (SHIFT_DEADBAND, lattice_sum, lucy, quadratic_fit, shepard, shift, split_deck,
+                                 summation)
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -165,3 +167,34 @@ def test_the_corrections_share_of_the_run_is_read_from_the_log():
     parsed = sph.parse_log("XCHECK done\nXCHECK regularise calls 41 seconds 12.5 of 50.0\n")
     assert parsed.regularise == {"regularise_calls": 41, "regularise_seconds": 12.5, "regularise_share": 0.25}
     assert "done" in parsed.markers
+
+
+def test_the_remesh_fit_is_exact_on_a_parabolic_flow_carried_by_disordered_particles():
+    """Particles jittered by 0.3 dx carry u = a duct-like parabola plus a linear shear, and a density
+    with a gradient; fitted onto the lattice sites (none of them a particle's place) both come back
+    exactly, where a kernel average smooths the parabola by its curvature times the kernel's second
+    moment. A cubic is not exact: the fit is quadratic, not an interpolation."""
+    sites = lattice()
+    particles = sites + np.random.default_rng(3).uniform(-0.3, 0.3, sites.shape) * DX
+    field = lambda x: np.column_stack([1.4 * (1 - ((x[:, 2] - 4) / 4) ** 2) + 0.05 * x[:, 1],
+                                       1.0 + 0.002 * x[:, 0] - 0.001 * x[:, 1] * x[:, 2]])
+    inside = interior(sites)
+    fitted = quadratic_fit(particles, field(particles), sites[inside], H)
+    assert np.allclose(fitted, field(sites[inside]), rtol=0, atol=1e-10)
+    weights = lucy(np.linalg.norm(particles[None, :, :] - sites[inside[:50], None, :], axis=2).clip(max=H) / H)
+    averaged = weights @ field(particles)[:, 0] / weights.sum(axis=1)
+    assert np.mean(averaged - field(sites[inside[:50]])[:, 0]) < -1e-3        # smoothed low, as in a duct
+    cubic = quadratic_fit(particles, (particles[:, :1] - 4) ** 3, sites[inside], H)
+    assert np.abs(cubic[:, 0] - (sites[inside, 0] - 4) ** 3).max() > 1e-3
+
+
+def test_a_remeshed_lift_deck_runs_under_the_driver_one_chunk_per_remesh(tmp_path):
+    from sph_case import lift
+    from tests.conftest import load
+    scene = load("lift_sphere.toml", "lift.positions=[0.2]", "sph.remesh_every=2.4e-5")
+    deck, _, plan = lift.write_deck(scene, tmp_path)
+    assert "sph_case.regularise" in sph.deck_command(deck, 2)
+    assert plan["remesh_chunks"] == round(2.4e-5 / scene.decay_time) == 2
+    assert "variable        remesh_chunks index 2" in deck.read_text()
+    parsed = sph.parse_log("XCHECK remeshed fluid_vx 0.672 0.6721 seconds 2.5\nXCHECK done\n")
+    assert parsed.remeshes == [(0.672, 0.6721, 2.5)] and "remeshed" not in parsed.markers
