@@ -80,11 +80,14 @@ def lucy(q: np.ndarray) -> np.ndarray:
     return (1 + 3 * q) * (gap * gap * gap)      # twice as quick as ** 3 on the driver's million pairs
 
 
+def kd_tree(points: np.ndarray) -> cKDTree:
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)     # 2.6x quicker to build here (measured)
+
+
 def pairs_within(x: np.ndarray, targets: np.ndarray, h: float) -> coo_matrix:
     """Each target's neighbours within h among all of x, itself included (row: index into targets,
     col: index into x, data: distance, stored even where it is zero)."""
-    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)   # 2.6x quicker to build here (measured)
-    found = tree(x[targets]).sparse_distance_matrix(tree(x), h, output_type="ndarray")
+    found = kd_tree(x[targets]).sparse_distance_matrix(kd_tree(x), h, output_type="ndarray")
     return coo_matrix((found["v"], (found["i"], found["j"])), shape=(len(targets), len(x)))
 
 
@@ -159,8 +162,7 @@ def quadratic_fit(sources: np.ndarray, values: np.ndarray, targets: np.ndarray, 
     """Moving-least-squares values (n_targets, k) at the points `targets` from particles at `sources`
     carrying `values` (n_sources, k): at each target the quadratic that fits its neighbours within h
     best in Lucy-weighted least squares, taken at the target. Exact on any quadratic field."""
-    tree = lambda points: cKDTree(points, balanced_tree=False, compact_nodes=False)
-    found = tree(targets).sparse_distance_matrix(tree(sources), h, output_type="ndarray")
+    found = kd_tree(targets).sparse_distance_matrix(kd_tree(sources), h, output_type="ndarray")
     rows, cols = found["i"], found["j"]
     d = (sources[cols] - targets[rows]) / h
     w = lucy(found["v"] / h)
@@ -229,7 +231,7 @@ class Remesher:
     `body`, periodic along x."""
 
     def __init__(self, lmp, chunks: int):
-        self.lmp, self.chunks, self.count, self.seconds = lmp, chunks, 0, 0.0
+        self.lmp, self.chunks, self.seconds = lmp, chunks, 0.0
         self.n = lmp.get_natoms()
         self.start, _, _, self.types = self.gather()
         self.h, self.box_x = float(lmp.extract_variable("h")), float(lmp.extract_variable("box_x"))
@@ -284,7 +286,6 @@ class Remesher:
         # segfaults here after a run)
         zero = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int32)
         self.lmp.scatter_atoms("image", 0, 1, zero.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
-        self.count += 1
         self.seconds += time.perf_counter() - start
         self.lmp.command(f'print "XCHECK remeshed fluid_vx {v[fluid, 0].mean():.8g} {new_v[fluid, 0].mean():.8g} '
                          f'seconds {time.perf_counter() - start:.3f}"')
