@@ -195,8 +195,10 @@ class Lift(Duct, kind="lift"):
         record.errors = {}
         record.diagnostics.update({"position": position, "lift_coefficient": c_l, "lift_coefficient_error": error,
                                    "lift_N": raw["force"][self.line_axis], "wall_gap_m": self.wall_gap(position)})
+        drift = record.diagnostics.get("running_mean_drift", {}).get("largest_in_standard_errors")
         result = {"position": position, "c_l": c_l, "error": error, "wall_distance_m": self.half_side * (1 - abs(position)),
-                  "uncertainty": raw["uncertainty"]}
+                  "uncertainty": raw["uncertainty"],
+                  "running_mean_drift": drift if drift is not None and math.isfinite(drift) else None}
         return result, f"position {position:+.3f}: C_L = {c_l:+.4f} +- {error:.4f} ({raw['uncertainty']})"
 
     # --- the comparison of a line ------------------------------------------------------------
@@ -274,7 +276,8 @@ class Lift(Duct, kind="lift"):
             cells = [f"{p:+.3f}", f"{self.half_side * (1 - abs(p)) * 1e6:.2f}"]
             for c in curves.values():
                 i = np.flatnonzero(np.isclose(c["position"], p))
-                cells.append(f"{c['c_l'][i[0]]:+.3f} +- {c['error'][i[0]]:.3f}" if i.size else "")
+                drift = f" (drift {c['drift'][i[0]]:.1f})" if i.size and math.isfinite(c["drift"][i[0]]) else ""
+                cells.append(f"{c['c_l'][i[0]]:+.3f} +- {c['error'][i[0]]:.3f}{drift}" if i.size else "")
             if ref is not None:
                 cells.append(f"{ref[k]:+.3f}")
             rows.append(report.row(cells))
@@ -307,7 +310,9 @@ class Lift(Duct, kind="lift"):
                 f"<h2>Equilibria</h2><table>{''.join(eq_rows)}</table><table>{''.join(cmp_rows)}</table>"
                 "<p>Uncertainty: SPH, the standard error of the time average (block averages); mesh, the change "
                 "from a mesh with 3/4 of the background cells. An equilibrium's uncertainty follows from those of "
-                "the two positions around its crossing.</p>"
+                "the two positions around its crossing. Drift (SPH): how far the running mean of C_L, from two decay "
+                "times of averaging on, strays from its final value, in standard errors: a lift that holds stays "
+                "within a few, one that falls during the run strays by many (docs/lift.md).</p>"
                 f"<h2>Runs</h2><table>{''.join(runs)}</table>"
                 "<p>Each position is its own run folder under each method's; machine-readable: summary.json.</p>")
 
@@ -400,7 +405,9 @@ def case_label(line: str, position: float) -> str:
 
 def _curve(results: list[dict]) -> dict:
     ordered = sorted(results, key=lambda r: r["position"])
-    return {k: np.array([r[k] for r in ordered]) for k in ("position", "c_l", "error")}
+    curve = {k: np.array([r[k] for r in ordered]) for k in ("position", "c_l", "error")}
+    curve["drift"] = np.array([r.get("running_mean_drift") or math.nan for r in ordered], float)
+    return curve
 
 
 def equilibria_of(curve: dict) -> list[dict]:

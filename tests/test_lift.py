@@ -1,4 +1,5 @@
 """The lift scenario without engines: its refusals, scales, reference, equilibria and statistics."""
+import json
 import math
 
 import numpy as np
@@ -175,3 +176,18 @@ def test_a_tumbling_prolates_held_lift_is_its_dwell_weighted_orbit_average():
     still = [{**h, "omega_rad_s": 1e-3 * np.sin(2 * h["phi_rad"])} for h in held]      # turns neither way
     kept = foam_lift.orbit(still, [0.0, 0.0, 1.0], 2)
     assert kept["phi_rad"] == pytest.approx(np.pi / 2) and "does not turn" in kept["orbit"]
+
+
+def test_the_report_shows_each_sph_positions_drift_next_to_its_lift(tmp_path):
+    """A line's report: the SPH cells carry the running mean's drift (standard errors), the mesh's
+    none; a result read back from before the drift was recorded shows none either."""
+    from core.record import RunRecord
+    scene = load(SPHERE, "lift.positions=[0.2,0.4]")
+    sph = [{"position": 0.2, "c_l": 1.79, "error": 0.07, "running_mean_drift": 1.34},
+           {"position": 0.4, "c_l": 1.05, "error": 0.11}]
+    foam = [{"position": p, "c_l": c, "error": 0.2, "running_mean_drift": None} for p, c in ((0.2, 1.95), (0.4, 1.81))]
+    results = {"foam": (RunRecord(method="foam"), foam), "sph": (RunRecord(method="sph"), sph)}
+    scene.report(results, {"foam": "OpenFOAM", "sph": "SPH"}, tmp_path)
+    page, summary = (tmp_path / "report.html").read_text(), json.loads((tmp_path / "summary.json").read_text())
+    assert "+1.790 +- 0.070 (drift 1.3)" in page and "+1.050 +- 0.110<" in page and page.count("(drift") == 1
+    assert summary["curves"]["sph"]["drift"][0] == 1.34 and summary["curves"]["foam"]["drift"] == [None, None]
