@@ -179,7 +179,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
         "disorder": f"{scene['sph.initial_disorder']:g}",
-        "remesh_chunks": "0",           # a lift deck's plan sets it (sph.remesh_every)
+        "remesh_chunks": "0",           # a body deck's plan sets it (remesh_chunks)
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
@@ -192,6 +192,11 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
                      "-m sph_case.regularise <this deck>")
     lines += [f"variable        {k} index {v}" for k, v in values.items()]
     return "\n".join(lines) + "\n\n"
+
+
+def remesh_chunks(scene, check_every: int) -> int:
+    """sph.remesh_every in whole stop-check chunks of a body deck (0: never remeshed)."""
+    return max(1, round(scene["sph.remesh_every"] / (check_every * dt(scene)))) if scene["sph.remesh_every"] else 0
 
 
 def step_plan(scene, interval: float) -> dict[str, int]:

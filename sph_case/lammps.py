@@ -26,7 +26,7 @@ HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with va
 BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
 WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
 REGULARISE = re.compile(r"^XCHECK regularise calls (\d+) seconds (\S+) of (\S+)")
-REMESHED = re.compile(r"^XCHECK remeshed fluid_vx (\S+) (\S+) seconds (\S+)")
+REMESHED = re.compile(r"^XCHECK remeshed fluid_vx (\S+) (\S+) seconds (\S+) body_atoms (\S+) centre_jump (\S+)")
 REGULARISED = re.compile(r"^variable\s+regularise\s+index\s+yes\s*$", re.M)
 
 
@@ -43,7 +43,8 @@ class LogParser:
         self.checks: list[tuple] = []
         self.body = None
         self.regularise: dict = {}
-        self.remeshes: list[tuple] = []         # the fluid's mean velocity before and after, seconds taken
+        self.remeshes: list[tuple] = []         # the fluid's mean velocity before and after, seconds taken, the
+                                                # body's atoms after, its centre's move [um]
         self.errors: list[str] = []
         self.markers: set[str] = set()
         self.halted = 0
@@ -109,7 +110,9 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
     record.diagnostics.update(parsed.regularise)
     if parsed.remeshes:
         record.diagnostics["remeshes"] = len(parsed.remeshes)
-        record.diagnostics["remesh_fluid_velocity_change"] = max(abs(b / a - 1) for a, b, _ in parsed.remeshes)
+        record.diagnostics["remesh_fluid_velocity_change"] = max(abs(r[1] / r[0] - 1) for r in parsed.remeshes)
+        record.diagnostics["remesh_body_atoms"] = [int(min(r[3] for r in parsed.remeshes)), int(max(r[3] for r in parsed.remeshes))]
+        record.diagnostics["remesh_centre_jump_m"] = max(r[4] for r in parsed.remeshes) / units.LENGTH
     nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
     if parsed.halted or parsed.lost or nan:
         symptoms = []

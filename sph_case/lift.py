@@ -10,7 +10,7 @@ import numpy as np
 from core import statistics, units
 from core.record import outcome
 from sph_case.bodies import body_variables, record_body
-from sph_case.deck import STOP_FILE, Layout, deck_header, dt, layout, start_profile
+from sph_case.deck import STOP_FILE, Layout, deck_header, dt, layout, remesh_chunks, start_profile
 from sph_case.lammps import execute, new_record
 
 LIFT_DECK = Path(__file__).with_name("lift.lmp")
@@ -22,7 +22,7 @@ def write_deck(scene, run_dir: Path) -> tuple[Path, Layout, dict]:
     check = LIFT_SAMPLE_STEPS * max(1, math.ceil(scene.decay_time / dt(scene) / LIFT_SAMPLE_STEPS))
     plan = {"check_every": check, "progress_every": LIFT_SAMPLE_STEPS,
             "max_chunks": max(2, math.ceil(scene.end_time / (check * dt(scene)))),
-            "remesh_chunks": max(1, round(scene["sph.remesh_every"] / (check * dt(scene)))) if scene["sph.remesh_every"] else 0}
+            "remesh_chunks": remesh_chunks(scene, check)}
     velocity, spin = scene.undisturbed(scene["particle.center"])
     extra = {**body_variables(scene, lay), "g": f"{scene.body_force * units.ACCELERATION:.10g}",
              "body_u": f"{velocity * units.VELOCITY:.10g}", "omega_y": f"{spin[1] / units.TIME:.10g}",

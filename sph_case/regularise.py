@@ -23,17 +23,19 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
   surface and, without the shift, brings that back round the periodic box (docs/lift.md).
 
-Between runs, a third correction for a held body (a lift deck):
+Between runs, a third correction for a sphere, held (a lift deck) or free (a migration deck):
 
-- sph.remesh_every: every this many of the deck's stop-check chunks the particles are put back where
-  the deck started them: the fluid on its lattice sites, with velocities and densities the quadratic
+- sph.remesh_every: every this many of the deck's stop-check chunks the particles are put back on
+  the deck's starting lattice: the walls as they were, the lattice moved along x by less than a
+  spacing so that the sphere has the offset from it that it started with, the body the sites
+  inside the sphere about its current centre (a held sphere's own sites again; a free one's change
+  as it crosses the section, and its groups and rigid fix are re-made from the deck's `fix body`),
+  with its rigid motion, and the fluid the other sites, with velocities and densities the quadratic
   moving-least-squares fit of the old fluid's (exact on a parabolic profile, which a Shepard average
-  smooths by about 1% of the flow rate here), the walls as they were, and the body on its own sites
-  with its rigid motion, the whole state moved along the periodic x first so that the body sits where
-  it started. The body's rigid fix is set up again from its particles at the next run. Put back on
-  the lattice with the flow it had, a held sphere whose lift had fallen from about 1.7 to 0.0-0.8
-  has its first lift again (docs/lift.md): what SPH carries round the box and what lowers the lift
-  is the particles' arrangement, not the flow they carry.
+  smooths by about 1% of the flow rate here). The rigid fix sets the body up again from its
+  particles at the next run. Put back on the lattice with the flow it had, a held sphere whose lift
+  had fallen from about 1.7 to 0.0-0.8 has its first lift again (docs/lift.md): what SPH carries
+  round the box and what lowers the lift is the particles' arrangement, not the flow they carry.
 
 The wheel's LAMMPS has no PYTHON package, so a deck cannot call Python itself: a deck with either
 correction declares `fix regularise all external pf/callback N 1` (plain `lmp` then stops with
@@ -61,9 +63,9 @@ from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 
 FIX_ID = "regularise"
-FLUID_TYPE = 1
-BODY_TYPE = 3
+FLUID_TYPE, WALL_TYPE, BODY_TYPE = 1, 2, 3
 IMAGE_MAX, IMAGE_BITS = 512, 10     # LAMMPS' packing of a 32-bit image flag (lmptype.h, not LAMMPS_BIGBIG)
+IMAGE_MASK = (1 << IMAGE_BITS) - 1
 LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADIENT (1 - q)^2 / h^5 (x_i - x_j)
 # a soft threshold: the shift moves a particle by the part of h |grad C| above this. Lattice planes sliding
 # past one another in a curved shear have up to 0.0066 (their registry; a jitter of 0.01 dx gives 0.006 on
@@ -225,70 +227,140 @@ class Regulariser:
             MPI.COMM_WORLD.Abort(1)
 
 
+def remade_lattice(sites: np.ndarray, centre: np.ndarray, shape_centre: np.ndarray, radius: float,
+                   box_x: float, ax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The deck's starting lattice of fluid and body sites, `sites` (made about a sphere of this radius
+    at `shape_centre`), re-made about the sphere at `centre` (its x unwrapped, any number of periodic
+    lengths on): the lattice moved along x by less than a spacing, so that the sphere has the offset
+    from it that it started with, and the body the sites inside the sphere there (across y and z
+    the body moves over the lattice: its sites change as it does). Returns the moved sites in the
+    box, which are the body's, and each site's x image about the sphere's (the body in one piece)."""
+    shift = centre[0] - shape_centre[0]
+    translation = shift - ax * np.round(shift / ax)
+    moved = sites.copy()
+    moved[:, 0] = (moved[:, 0] + translation) % box_x
+    relative = moved - centre
+    relative[:, 0] = (relative[:, 0] + box_x / 2) % box_x - box_x / 2
+    inside = np.einsum("ij,ij->i", relative, relative) < radius**2
+    image = np.floor((centre[0] + relative[:, 0]) / box_x).astype(np.int64)
+    return moved, inside, image
+
+
 class Remesher:
     """sph.remesh_every: the deck's chunk loop run `chunks` chunks at a time, the particles put back on
-    the deck's starting positions in between (module docstring). The deck holds one rigid body, fix
-    `body`, periodic along x."""
+    the deck's starting lattice in between (module docstring). The deck holds one rigid sphere, held
+    or free, fix `body` (re-made from the deck's own `fix body` command where the body's sites change),
+    periodic along x. The starting lattice is kept in the run folder, for a resumed run."""
 
-    def __init__(self, lmp, chunks: int):
-        self.lmp, self.chunks, self.seconds = lmp, chunks, 0.0
+    SITES = Path("remesh_sites.npz")
+
+    def __init__(self, lmp, chunks: int, body_fix: str, resuming: bool):
+        self.lmp, self.chunks, self.body_fix, self.seconds = lmp, chunks, body_fix, 0.0
         self.n = lmp.get_natoms()
-        self.start, _, _, self.types = self.gather()
-        self.h, self.box_x = float(lmp.extract_variable("h")), float(lmp.extract_variable("box_x"))
-        self.body, self.fluid = self.types == BODY_TYPE, self.types == FLUID_TYPE
-        self.centre = self.start[self.body].mean(axis=0)
-        lmp.command("variable remesh_body_x equal f_body[1][1]")
+        number = lambda name: float(lmp.extract_variable(name))
+        self.h, self.box_x, self.ax, self.radius = number("h"), number("box_x"), number("ax"), number("body_a")
+        x, _, _, types, _ = self.gather()
+        self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
+        if resuming:
+            kept = np.load(self.SITES)
+            self.sites, self.shape_centre, self.lattice_offset = (kept[k] for k in ("sites", "shape_centre", "lattice_offset"))
+        else:
+            self.sites, self.shape_centre = x[self.mobile], np.array([number(f"body_{k}") for k in "xyz"])
+            # the body's centre of mass sits off the sphere's centre by the lattice's asymmetry about it
+            self.lattice_offset = self.shape_centre - self.sites[types[self.mobile] == BODY_TYPE].mean(axis=0)
+            np.savez(self.SITES, sites=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset)
 
     def gather(self):
         get = lambda name, kind, k: np.ctypeslib.as_array(self.lmp.gather_atoms(name, kind, k)).copy()
-        return get("x", 1, 3).reshape(self.n, 3), get("v", 1, 3).reshape(self.n, 3), get("rho", 1, 1), get("type", 0, 1)
+        return (get("x", 1, 3).reshape(self.n, 3), get("v", 1, 3).reshape(self.n, 3), get("rho", 1, 1),
+                get("type", 0, 1), get("image", 0, 1))
 
     def scatter(self, name: str, values: np.ndarray) -> None:
+        if values.dtype.kind == "i":
+            data = np.ascontiguousarray(values, dtype=np.int32)
+            self.lmp.scatter_atoms(name, 0, 1, data.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+            return
         data = np.ascontiguousarray(values, dtype=np.float64)
         self.lmp.scatter_atoms(name, 1, 1 if data.ndim == 1 else 3, data.ravel().ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
 
     def run(self, runs_file: Path) -> None:
-        total, stop = int(self.lmp.extract_variable("max_chunks")), Path(self.lmp.extract_variable("stop_file"))
-        done = 0
+        total, every = int(self.lmp.extract_variable("max_chunks")), int(self.lmp.extract_variable("check_every"))
+        stop = Path(self.lmp.extract_variable("stop_file"))
+        done = int(self.lmp.extract_global("ntimestep")) // every          # a resumed run goes on from its chunk
         while True:
-            chunks = min(self.chunks, total - done)
-            self.lmp.command("variable max_chunks delete")
-            self.lmp.command(f"variable max_chunks index {chunks}")
+            last = min(done + self.chunks, total)
+            for name, value in (("first_chunk", done + 1), ("max_chunks", last)):
+                self.lmp.command(f"variable {name} delete")
+                self.lmp.command(f"variable {name} index {value}")
             self.lmp.file(str(runs_file))
-            done += chunks
+            done = last
             if done >= total or stop.exists():
                 return
             self.remesh()
 
+    def body_sites(self, centre: np.ndarray, tries: int = 6):
+        """remade_lattice about the sphere whose sites' centre of mass comes nearest `centre` (unwrapped):
+        each site gained or lost moves it by about 7 nm here, so the sphere's centre is corrected by the
+        miss a few times and the best kept (a jump of 32 nm median, 75 nm at most across random places,
+        becomes 8 nm median, 53 nm at most). Returns the sites, which are the body's, their x images and
+        the body's new centre of mass."""
+        best, shape = None, centre + self.lattice_offset
+        for _ in range(tries):
+            sites, inside, image = remade_lattice(self.sites, shape, self.shape_centre, self.radius, self.box_x, self.ax)
+            com = (sites[inside] + np.outer(image[inside], [self.box_x, 0, 0])).mean(axis=0)
+            if best is None or np.linalg.norm(com - centre) < np.linalg.norm(best[3] - centre):
+                best = sites, inside, image, com
+            shape = shape - (com - centre)
+        return best
+
     def remesh(self) -> None:
         start = time.perf_counter()
-        x, v, rho, types = self.gather()
-        if not np.array_equal(types, self.types):
-            raise RuntimeError("remesh: the particles' types changed since the deck's set-up")
-        x[:, 0] = (x[:, 0] + self.centre[0] - float(self.lmp.extract_variable("remesh_body_x")) % self.box_x) % self.box_x
-        r = x[self.body] - x[self.body].mean(axis=0)
-        u = v[self.body].mean(axis=0)
-        omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[self.body] - u).sum(axis=0))
-        new_v, new_rho = np.zeros_like(v), rho.copy()
-        new_v[self.body] = u + np.cross(omega, self.start[self.body] - self.centre)
-        fluid = np.flatnonzero(self.fluid)
+        x, v, rho, types, image = self.gather()
+        body = self.mobile[types[self.mobile] == BODY_TYPE]
+        fluid = self.mobile[types[self.mobile] == FLUID_TYPE]
+        # the body unwrapped along x by its particles' image flags (kept by the rigid fix), and its rigid motion
+        unwrapped = x[body] + np.outer((image[body] & IMAGE_MASK) - IMAGE_MAX, [self.box_x, 0, 0])
+        centre = unwrapped.mean(axis=0)
+        r = unwrapped - centre
+        u = v[body].mean(axis=0)
+        omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[body] - u).sum(axis=0))
+        sites, inside, site_image, new_centre = self.body_sites(centre)
+        # the atoms onto the sites: the body's first (each back on its own site while the body's sites stay), then the fluid's
+        order = np.concatenate([body, fluid])
+        n_body = int(inside.sum())
+        new_body, new_fluid = order[:n_body], order[n_body:]
+        new_x, new_v, new_rho, new_types = x.copy(), v.copy(), rho.copy(), types.copy()
+        new_x[new_body], new_x[new_fluid] = sites[inside], sites[~inside]
+        new_types[new_body], new_types[new_fluid] = BODY_TYPE, FLUID_TYPE
+        body_image = site_image[inside]
+        new_v[new_body] = u + np.cross(omega, sites[inside] + np.outer(body_image, [self.box_x, 0, 0]) - new_centre)
+        new_rho[new_body[types[new_body] != BODY_TYPE]] = rho[body].mean()    # fluid become body: the body's density
         ends = [(fluid[x[fluid, 0] < self.h], self.box_x), (fluid[x[fluid, 0] > self.box_x - self.h], -self.box_x)]
         sources = np.vstack([x[fluid]] + [x[i] + [shift, 0, 0] for i, shift in ends])
         carried = np.column_stack([v, rho])
         carried = np.vstack([carried[fluid]] + [carried[i] for i, _ in ends])
-        fitted = quadratic_fit(sources, carried, self.start[fluid], self.h)
-        new_v[fluid], new_rho[fluid] = fitted[:, :3], fitted[:, 3]
-        self.scatter("x", self.start)
+        fitted = quadratic_fit(sources, carried, sites[~inside], self.h)
+        new_v[new_fluid], new_rho[new_fluid] = fitted[:, :3], fitted[:, 3]
+        # image flags packed: the body in one piece about its unwrapped centre, the rest in the box (`set ... image`
+        # segfaults here after a run)
+        new_image = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int64)
+        new_image[new_body] += body_image
+        self.scatter("x", new_x)
         self.scatter("v", new_v)
         self.scatter("vest", new_v)     # the pair style's viscous term reads vest, else the old particles' at set-up
         self.scatter("rho", new_rho)
-        # image flags (0, 0, 0) packed, so that the rigid fix unwraps the re-made body in one box (`set ... image`
-        # segfaults here after a run)
-        zero = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int32)
-        self.lmp.scatter_atoms("image", 0, 1, zero.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+        self.scatter("image", new_image)
+        # every atom to the rank that owns its new place (an exchange at the next run moves atoms by one rank only)
+        self.lmp.command("displace_atoms all move 0 0 0 units box")
+        if not np.array_equal(new_types, types):       # the body's sites changed: its groups and rigid fix re-made
+            self.scatter("type", new_types)
+            for command in ("unfix body", "group body clear", f"group body type {BODY_TYPE}", "group fluid clear",
+                            f"group fluid type {FLUID_TYPE}", self.body_fix):
+                self.lmp.command(command)
         self.seconds += time.perf_counter() - start
-        self.lmp.command(f'print "XCHECK remeshed fluid_vx {v[fluid, 0].mean():.8g} {new_v[fluid, 0].mean():.8g} '
-                         f'seconds {time.perf_counter() - start:.3f}"')
+        self.lmp.command(f'print "XCHECK remeshed fluid_vx {v[fluid, 0].mean():.8g} {new_v[new_fluid, 0].mean():.8g} '
+                         f'seconds {time.perf_counter() - start:.3f} body_atoms {n_body} '
+                         f'centre_jump {np.linalg.norm(new_centre - centre):.6g}"')
 
 
 def main(argv: list[str]) -> int:
@@ -304,7 +376,11 @@ def main(argv: list[str]) -> int:
     callback = Regulariser(lmp)
     lmp.set_fix_external_callback(FIX_ID, callback)
     remesh_chunks = int(lmp.extract_variable("remesh_chunks"))
-    remesher = Remesher(lmp, remesh_chunks) if remesh_chunks > 0 else None
+    remesher = None
+    if remesh_chunks > 0:
+        body_fix = re.search(r"^fix\s+body\s+body\s+rigid/meso\b.*$", head, re.M)
+        resuming = re.search(r"^variable\s+resuming\s+index\s+1\s*$", head, re.M) is not None
+        remesher = Remesher(lmp, remesh_chunks, body_fix[0], resuming)
     start = time.perf_counter()
     if remesher is None:
         lmp.file(str(runs_file))

@@ -512,6 +512,26 @@ def test_sph_migration_killed_part_way_resumes_from_its_checkpoint_to_the_same_r
     np.testing.assert_allclose(resumed[-1, 4], reference[-1, 4], rtol=0.02)
 
 
+def test_sph_free_sphere_remeshed_on_its_way_follows_the_unremeshed_run(released_at_rest, tmp_path):
+    """sph.remesh_every = 2 us: the sphere released at rest put back on the lattice four times as it
+    takes up the flow (8 um down the 8-um box: the lattice follows it along x, and its sites change
+    across the section as it moves). Each remesh keeps the fluid's mean velocity within 0.1% and moves
+    the body's centre by under a hundredth of a spacing; the path ends where the unremeshed run's
+    does, within the acoustic noise of the lateral position (20 nm, as a resumed run), the
+    streamwise velocity within 2%."""
+    scene, _, _, whole = released_at_rest
+    record, _ = run_method(scene.with_values({"sph.remesh_every": 2e-6}), "sph", tmp_path, 2)
+    assert record.status == "ok", record.message
+    d = record.diagnostics
+    assert d["remeshes"] == 4 and d["remesh_fluid_velocity_change"] < 1e-3
+    assert d["remesh_centre_jump_m"] < 0.01 * scene["sph.spacing"]
+    remeshed = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    reference = np.loadtxt(whole / "trajectory.csv", delimiter=",", skiprows=1)
+    assert remeshed.shape == reference.shape and np.all(np.diff(remeshed[:, 1]) > -1e-9)    # x unwrapped, no jump back
+    np.testing.assert_allclose(remeshed[-1, 2:4], reference[-1, 2:4], atol=0.02e-6)
+    np.testing.assert_allclose(remeshed[-1, 4], reference[-1, 4], rtol=0.02)
+
+
 # the migration sphere released at rest on the duct's centre at Re = 1 (ten times the viscosity, the
 # same flow speed): its velocity relaxes in (rho_p / rho + 1/2) 2 a^2 / (9 nu K) ~ 0.5 us at the
 # overset density floor of 10, so the run needs only 6 us, and it drifts ~ V tau ~ 0.5 um in the frame

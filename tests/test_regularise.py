@@ -1,14 +1,16 @@
 """The particle regularisation (sph_case/regularise.py): the Shepard and summation density
 re-initialisations, the Fickian particle shift and the remesh's fit on lattices with a known answer,
 and the command such a deck is run with."""
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sph_case import lammps as sph
-from sph_case.regularise import (SHIFT_DEADBAND, lattice_sum, lucy, quadratic_fit, shepard, shift, split_deck,
-                                 summation)
+from sph_case.deck import dt as deck_dt
+from sph_case.regularise import (SHIFT_DEADBAND, lattice_sum, lucy, quadratic_fit, remade_lattice, shepard, shift,
+                                 split_deck, summation)
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -196,5 +198,53 @@ def test_a_remeshed_lift_deck_runs_under_the_driver_one_chunk_per_remesh(tmp_pat
     assert "sph_case.regularise" in sph.deck_command(deck, 2)
     assert plan["remesh_chunks"] == round(2.4e-5 / scene.decay_time) == 2
     assert "variable        remesh_chunks index 2" in deck.read_text()
-    parsed = sph.parse_log("XCHECK remeshed fluid_vx 0.672 0.6721 seconds 2.5\nXCHECK done\n")
-    assert parsed.remeshes == [(0.672, 0.6721, 2.5)] and "remeshed" not in parsed.markers
+    assert "variable        chunk loop ${first_chunk} ${max_chunks}" in deck.read_text()   # run a part at a time
+    parsed = sph.parse_log("XCHECK remeshed fluid_vx 0.672 0.6721 seconds 2.5 body_atoms 300 centre_jump 0.004\n"
+                           "XCHECK done\n")
+    assert parsed.remeshes == [(0.672, 0.6721, 2.5, 300, 0.004)] and "remeshed" not in parsed.markers
+
+
+def test_a_free_sphere_is_remeshed_through_its_migration_deck(tmp_path):
+    from sph_case import migration
+    from tests.conftest import load
+    scene = load("migration_sphere.toml", "sph.remesh_every=4e-5")
+    deck, _, plan = migration.write_deck(scene, tmp_path)
+    assert plan["remesh_chunks"] == round(4e-5 / (plan["check_every"] * deck_dt(scene))) >= 2
+    head, _ = split_deck(deck.read_text())
+    assert re.search(r"^fix\s+body\s+body\s+rigid/meso\b", head, re.M)     # the driver re-makes the body from it
+
+
+# a lattice as the decks make it (DX), about a sphere of radius 1.8 at (4, 3, 3.2) in an 8-long periodic box
+BOX_X, RADIUS = 8.0, 1.8
+SITES = np.stack(np.meshgrid(*(np.arange(n) * DX + DX / 2 for n in (16, 12, 12)), indexing="ij"), -1).reshape(-1, 3)
+SHAPE = np.array([4.0, 3.0, 3.2])
+
+
+def body_offsets(centre):
+    moved, inside, image = remade_lattice(SITES, centre, SHAPE, RADIUS, BOX_X, DX)
+    unwrapped = moved[inside] + np.outer(image[inside], [BOX_X, 0, 0])
+    return moved, inside, unwrapped - centre
+
+
+def test_a_sphere_moved_along_the_flow_is_remade_on_the_sites_it_started_on():
+    """Any distance down the periodic box, the lattice follows it by less than a spacing: the same sites
+    about its centre, in one piece across the periodic boundary (x unwrapped by the image flags)."""
+    _, start, offsets = body_offsets(SHAPE)
+    assert start.sum() > 0 and np.all(np.linalg.norm(offsets, axis=1) < RADIUS)
+    for along in (0.3 * DX, 37.5 * DX + 0.01, 3 * BOX_X + 3.9):       # the last straddles x = 0 in the box
+        moved, inside, moved_offsets = body_offsets(SHAPE + [along, 0, 0])
+        assert inside.sum() == start.sum() and np.all((moved[:, 0] >= 0) & (moved[:, 0] < BOX_X))
+        np.testing.assert_allclose(np.sort(moved_offsets, axis=0), np.sort(offsets, axis=0), atol=1e-9)
+
+
+def test_a_sphere_moved_across_the_flow_takes_the_sites_inside_its_new_surface():
+    """Across y and z the lattice stays: the body's sites are those inside it, its centre of mass within
+    a hundredth of a spacing of the sphere's (the lattice's asymmetry about it)."""
+    _, start, _ = body_offsets(SHAPE)
+    counts = []
+    for dz in np.linspace(0.0, DX, 11):
+        _, inside, offsets = body_offsets(SHAPE + [0, 0.37 * dz, dz])
+        counts.append(inside.sum())
+        assert np.all(np.linalg.norm(offsets, axis=1) < RADIUS)
+        assert np.linalg.norm(offsets.mean(axis=0)) < 0.1 * DX
+    assert len(set(counts)) > 1 and abs(counts[-1] - start.sum()) <= 0.1 * start.sum()

@@ -55,7 +55,7 @@ def test_unknown_section_is_refused():
 
 @pytest.mark.parametrize("override, allowed", [("sph.dt_factor=1.5", "(0, 1]"),
                                                ("foam.cells_across=2", ">= 3"),
-                                               ("sph.remesh_every=1e-5", "only a held sphere")])
+                                               ("sph.remesh_every=1e-5", "only a sphere")])
 def test_engine_limits_are_checked_before_the_engine_starts(override, allowed):
     [line] = errors_of(override, methods=["sph", "foam"])
     assert line.startswith(override.split("=")[0]) and allowed in line
