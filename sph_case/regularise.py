@@ -229,12 +229,13 @@ class Regulariser:
 
 def remade_lattice(sites: np.ndarray, centre: np.ndarray, shape_centre: np.ndarray, radius: float,
                    box_x: float, ax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The deck's starting lattice of fluid and body sites, `sites` (made about a sphere of this radius
-    at `shape_centre`), re-made about the sphere at `centre` (its x unwrapped, any number of periodic
-    lengths on): the lattice moved along x by less than a spacing, so that the sphere has the offset
-    from it that it started with, and the body the sites inside the sphere there (across y and z
-    the body moves over the lattice: its sites change as it does). Returns the moved sites in the
-    box, which are the body's, and each site's x image about the sphere's (the body in one piece)."""
+    """The deck's starting places of its atoms, `sites` (the body made about a sphere of this radius at
+    `shape_centre`; the walls, which the sphere never reaches, included), re-made about the sphere
+    at `centre` (its x unwrapped, any number of periodic lengths on): all moved along x by less than
+    a spacing, so that the sphere has the offset from them that it started with, and the body the
+    sites inside the sphere there (across y and z the body moves over the lattice: its sites change
+    as it does). Returns the moved sites in the box, which are the body's, and each site's x image
+    about the sphere's (the body in one piece)."""
     shift = centre[0] - shape_centre[0]
     translation = shift - ax * np.round(shift / ax)
     moved = sites.copy()
@@ -255,20 +256,26 @@ class Remesher:
     SITES = Path("remesh_sites.npz")
 
     def __init__(self, lmp, chunks: int, body_fix: str, resuming: bool):
-        self.lmp, self.chunks, self.body_fix, self.seconds = lmp, chunks, body_fix, 0.0
+        from mpi4py import MPI          # loaded by main() already: only the driver remeshes
+        self.lmp, self.chunks, self.body_fix, self.seconds, self.world = lmp, chunks, body_fix, 0.0, MPI.COMM_WORLD
         self.n = lmp.get_natoms()
         number = lambda name: float(lmp.extract_variable(name))
         self.h, self.box_x, self.ax, self.radius = number("h"), number("box_x"), number("ax"), number("body_a")
         x, _, _, types, _ = self.gather()
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
+        self.walls = np.flatnonzero(types == WALL_TYPE)
         if resuming:
             kept = np.load(self.SITES)
-            self.sites, self.shape_centre, self.lattice_offset = (kept[k] for k in ("sites", "shape_centre", "lattice_offset"))
+            self.sites, self.shape_centre, self.lattice_offset = (kept[k] for k in ("lattice", "shape_centre", "lattice_offset"))
         else:
-            self.sites, self.shape_centre = x[self.mobile], np.array([number(f"body_{k}") for k in "xyz"])
+            # every atom's starting place: the walls move along x with the lattice, so that the fluid next to
+            # them sits as it started (uniform along x and at rest, they are otherwise the same walls)
+            self.sites, self.shape_centre = x, np.array([number(f"body_{k}") for k in "xyz"])
             # the body's centre of mass sits off the sphere's centre by the lattice's asymmetry about it
-            self.lattice_offset = self.shape_centre - self.sites[types[self.mobile] == BODY_TYPE].mean(axis=0)
-            np.savez(self.SITES, sites=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset)
+            self.lattice_offset = self.shape_centre - x[types == BODY_TYPE].mean(axis=0)
+            if self.world.rank == 0:
+                np.savez(self.SITES, lattice=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset)
+            self.world.Barrier()
 
     def gather(self):
         get = lambda name, kind, k: np.ctypeslib.as_array(self.lmp.gather_atoms(name, kind, k)).copy()
@@ -294,7 +301,8 @@ class Remesher:
                 self.lmp.command(f"variable {name} index {value}")
             self.lmp.file(str(runs_file))
             done = last
-            if done >= total or stop.exists():
+            # one rank's answer for all: the stop file may appear between two ranks' looks
+            if done >= total or self.world.bcast(stop.exists(), root=0):
                 return
             self.remesh()
 
@@ -325,11 +333,14 @@ class Remesher:
         u = v[body].mean(axis=0)
         omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[body] - u).sum(axis=0))
         sites, inside, site_image, new_centre = self.body_sites(centre)
+        new_x = x.copy()
+        new_x[self.walls] = sites[self.walls]
+        sites, inside, site_image = sites[self.mobile], inside[self.mobile], site_image[self.mobile]
         # the atoms onto the sites: the body's first (each back on its own site while the body's sites stay), then the fluid's
         order = np.concatenate([body, fluid])
         n_body = int(inside.sum())
         new_body, new_fluid = order[:n_body], order[n_body:]
-        new_x, new_v, new_rho, new_types = x.copy(), v.copy(), rho.copy(), types.copy()
+        new_v, new_rho, new_types = v.copy(), rho.copy(), types.copy()
         new_x[new_body], new_x[new_fluid] = sites[inside], sites[~inside]
         new_types[new_body], new_types[new_fluid] = BODY_TYPE, FLUID_TYPE
         body_image = site_image[inside]
@@ -344,7 +355,7 @@ class Remesher:
         # image flags packed: the body in one piece about its unwrapped centre, the rest in the box (`set ... image`
         # segfaults here after a run)
         new_image = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int64)
-        new_image[new_body] += body_image
+        new_image[new_body] += (body_image + IMAGE_MAX) % (1 << IMAGE_BITS) - IMAGE_MAX    # wrapped as LAMMPS wraps it
         self.scatter("x", new_x)
         self.scatter("v", new_v)
         self.scatter("vest", new_v)     # the pair style's viscous term reads vest, else the old particles' at set-up
