@@ -26,8 +26,8 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
 Between runs, a third correction for a sphere, held (a lift deck) or free (a migration deck):
 
 - sph.remesh_every: every this many of the deck's stop-check chunks the particles are put back on
-  the deck's starting lattice: the walls as they were, the lattice moved along x by less than a
-  spacing so that the sphere has the offset from it that it started with, the body the sites
+  the deck's starting places, all of them (the walls too) moved along x by less than a spacing so
+  that the sphere has the offset from them that it started with, the body the sites
   inside the sphere about its current centre (a held sphere's own sites again; a free one's change
   as it crosses the section, and its groups and rigid fix are re-made from the deck's `fix body`),
   with its rigid motion, and the fluid the other sites, with velocities and densities the quadratic
