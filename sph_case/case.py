@@ -101,11 +101,11 @@ class Sph(Engine, method="sph"):
                                      "(sph.particle_shift)", (lambda v: 0 < v <= 0.2, "in (0, 0.2]")),
         "sph.filter_every": key("int", 20, "steps between two calls of the density filter and the particle shift",
                                 (lambda v: v >= 1, ">= 1")),
-        "sph.remesh_every": key("float", 0.0, "a sphere's run (flow.kind = lift or migration) put back on its "
-                                "starting lattice this often [s], in whole stop-check chunks (a chunk shortened to "
-                                "it, in whole samples, where it is shorter): the fluid's velocities and densities "
-                                "fitted onto it, the body re-made "
-                                "about its centre with its rigid motion (sph_case/regularise.py); 0: never",
+        "sph.remesh_every": key("float", 0.0, "a duct's or a sphere's run (flow.kind = duct, lift or migration) put "
+                                "back on its starting lattice this often [s], in whole stop-check chunks (a chunk "
+                                "shortened to it, in whole samples, where it is shorter; a duct's steady check then "
+                                "compares such chunks): the fluid's velocities and densities fitted onto it, the body "
+                                "re-made about its centre with its rigid motion (sph_case/regularise.py); 0: never",
                                 (lambda v: v >= 0, ">= 0")),
         "sph.initial_disorder": key("float", 0.0, "the fluid particles jittered at the start, at random by up to this "
                                     "fraction of the spacing along each axis (0: the lattice; a check of how much a "
@@ -162,11 +162,11 @@ class Sph(Engine, method="sph"):
                 and walls.body_offset(h(scene), dx, scene["particle.semi_axes"][1]) is None):
             errors.append(f"sph.body_treatment = 'calibrated': h/dx = {h(scene) / dx:.3g} has no body calibration "
                           f"({walls.BODY_TABLE.name}; `xcheck calibrate-bodies`), allowed: set sph.body_treatment=lattice")
-        if v["sph.remesh_every"] > 0 and (scene.observable not in ("force", "trajectory")
-                                          or len(set(v["particle.semi_axes"])) > 1):
-            errors.append(f"sph.remesh_every = {v['sph.remesh_every']!r}: only a sphere (flow.kind = lift or migration) "
-                          "is remeshed (the body is re-made in its starting orientation, which would undo a "
-                          "spheroid's turn), allowed: 0")
+        if v["sph.remesh_every"] > 0 and (scene.observable not in ("field", "force", "trajectory")
+                                          or scene.has_particle and len(set(v["particle.semi_axes"])) > 1):
+            errors.append(f"sph.remesh_every = {v['sph.remesh_every']!r}: only a duct or a sphere (flow.kind = duct, "
+                          "lift or migration) is remeshed (the body is re-made in its starting orientation, which "
+                          "would undo a spheroid's turn), allowed: 0")
         density = v.get("particle.density", AUTO)
         if scene.has_particle and density != AUTO and density != v["fluid.density"]:
             errors.append(f"particle.density = {density!r}: the SPH path models neutrally buoyant particles only, "

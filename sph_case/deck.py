@@ -179,7 +179,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
         "disorder": f"{scene['sph.initial_disorder']:g}",
-        "remesh_chunks": "0",           # a body deck's plan sets it (remesh_chunks)
+        "remesh_chunks": "0",           # a remeshed deck's plan sets it (remesh_chunks)
     })
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
@@ -195,7 +195,7 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
 
 
 def remeshed_chunk(scene, check_every: int, sample_steps: int) -> int:
-    """A body deck's stop-check chunk [steps], no longer than sph.remesh_every in whole samples: the
+    """A remeshed deck's stop-check chunk [steps], no longer than sph.remesh_every in whole samples: the
     remeshes fall between chunks."""
     every = scene["sph.remesh_every"]
     if not every:
@@ -204,7 +204,7 @@ def remeshed_chunk(scene, check_every: int, sample_steps: int) -> int:
 
 
 def remesh_chunks(scene, check_every: int) -> int:
-    """sph.remesh_every in whole stop-check chunks of a body deck (0: never remeshed)."""
+    """sph.remesh_every in whole stop-check chunks of a remeshed deck (0: never remeshed)."""
     return max(1, round(scene["sph.remesh_every"] / (check_every * dt(scene)))) if scene["sph.remesh_every"] else 0
 
 

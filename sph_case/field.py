@@ -8,7 +8,7 @@ import numpy as np
 
 from core import units
 from core.record import Unstable, outcome
-from sph_case.deck import Layout, deck_header, dt, h, layout, spacing, start_profile, step_plan
+from sph_case.deck import Layout, deck_header, dt, h, layout, remesh_chunks, remeshed_chunk, spacing, start_profile, step_plan
 from sph_case.lammps import execute, new_record, read_dump
 
 CHANNEL_DECK = Path(__file__).with_name("channel.lmp")
@@ -21,6 +21,11 @@ def write_deck(scene, run_dir: Path, plates: bool = False) -> tuple[Path, Layout
     plan = step_plan(scene, scene.decay_time)
     sample_every = max(1, round(SAMPLE_DECAYS * scene.decay_time / dt(scene) / (SAMPLE_FRAMES - 1)))
     plan.update(sample_every=sample_every, sample_steps=sample_every * (SAMPLE_FRAMES - 1))
+    if scene["sph.remesh_every"] and not plates:
+        # remeshed more often than a decay time: the steady check compares chunks of the remesh interval
+        plan["check_every"] = remeshed_chunk(scene, plan["check_every"], sample_every)    # the samples' frames kept
+        plan.update(max_chunks=max(2, math.ceil(scene.end_time / (plan["check_every"] * dt(scene)))),
+                    remesh_chunks=remesh_chunks(scene, plan["check_every"]))
     deck = run_dir / "in.channel.lmp"
     extra = {"g": f"{scene.body_force * units.ACCELERATION:.10g}",
              "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump",
@@ -35,6 +40,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False
     record = new_record(scene, lay, plan, np_ranks, deck.name)
     dump = run_dir / "field.dump"
     seen = [0]
+    chunk_us = plan["check_every"] * dt(scene) * units.TIME          # a decay time, or a shorter remesh interval
 
     def watch(parsed):
         if len(parsed.checks) > seen[0]:
@@ -42,7 +48,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False
             t, u, prev = parsed.checks[-1]
             change = abs(u - prev) / abs(u) if prev and u else math.nan
             say(f"sph: t = {t:8.2f} us ({t / (scene.end_time * units.TIME):4.0%} of end_time), "
-                f"u_mean = {u:.4f} m/s, change over one decay time {change:.2e} "
+                f"u_mean = {u:.4f} m/s, change over {chunk_us:.3g} us {change:.2e} "
                 f"(steady below {scene.steady_tolerance:g})")
 
     samples = None

@@ -23,7 +23,8 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   On a regular lattice grad C = 0. Fluid that passes a body is left depleted and layered next to its
   surface and, without the shift, brings that back round the periodic box (docs/lift.md).
 
-Between runs, a third correction for a sphere, held (a lift deck) or free (a migration deck):
+Between runs, a third correction for a duct (its deck, no body: every atom back on its own site) and
+for a sphere, held (a lift deck) or free (a migration deck):
 
 - sph.remesh_every: every this many of the deck's stop-check chunks the particles are put back on
   the deck's starting places, all of them (the walls too) moved along x by less than a spacing so
@@ -259,18 +260,20 @@ def chunk_passes(done: int, chunks: int, total: int) -> tuple[bool, list[tuple[i
 
 class Remesher:
     """sph.remesh_every: the deck's chunk loop run `chunks` chunks at a time, the particles put back on
-    the deck's starting lattice in between (module docstring). The deck holds one rigid sphere, held
-    or free, fix `body` (re-made from the deck's own `fix body` command where the body's sites change),
-    periodic along x. The starting lattice is kept in the run folder, for a resumed run."""
+    the deck's starting lattice in between (module docstring). The deck is periodic along x and holds
+    one rigid sphere, held or free, fix `body` (re-made from the deck's own `fix body` command,
+    `body_fix`, where the body's sites change), or none (a duct: `body_fix` None, every atom back on
+    its own site). The starting lattice is kept in the run folder, for a resumed run."""
 
     SITES = Path("remesh_sites.npz")
 
-    def __init__(self, lmp, chunks: int, body_fix: str, resuming: bool):
+    def __init__(self, lmp, chunks: int, body_fix: str | None, resuming: bool):
         from mpi4py import MPI          # loaded by main() already: only the driver remeshes
         self.lmp, self.chunks, self.body_fix, self.seconds, self.world = lmp, chunks, body_fix, 0.0, MPI.COMM_WORLD
         self.n = lmp.get_natoms()
         number = lambda name: float(lmp.extract_variable(name))
-        self.h, self.box_x, self.ax, self.radius = number("h"), number("box_x"), number("ax"), number("body_a")
+        self.h, self.box_x, self.ax = number("h"), number("box_x"), number("ax")
+        self.radius = number("body_a") if body_fix is not None else 0.0
         x, _, _, types, _ = self.gather()
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
         self.walls = np.flatnonzero(types == WALL_TYPE)
@@ -280,9 +283,11 @@ class Remesher:
         else:
             # every atom's starting place: the walls move along x with the lattice, so that the fluid next to
             # them sits as it started (uniform along x and at rest, they are otherwise the same walls)
-            self.sites, self.shape_centre = x, np.array([number(f"body_{k}") for k in "xyz"])
-            # the body's centre of mass sits off the sphere's centre by the lattice's asymmetry about it
-            self.lattice_offset = self.shape_centre - x[types == BODY_TYPE].mean(axis=0)
+            self.sites, self.shape_centre, self.lattice_offset = x, np.zeros(3), np.zeros(3)
+            if body_fix is not None:
+                self.shape_centre = np.array([number(f"body_{k}") for k in "xyz"])
+                # the body's centre of mass sits off the sphere's centre by the lattice's asymmetry about it
+                self.lattice_offset = self.shape_centre - x[types == BODY_TYPE].mean(axis=0)
             if self.world.rank == 0:
                 np.savez(self.SITES, lattice=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset)
             self.world.Barrier()
@@ -302,7 +307,9 @@ class Remesher:
 
     def run(self, runs_file: Path) -> None:
         total, every = int(self.lmp.extract_variable("max_chunks")), int(self.lmp.extract_variable("check_every"))
-        stop = Path(self.lmp.extract_variable("stop_file"))
+        # a duct's deck has no stop file, it ends when steady (`finished`); a body deck on its stop file
+        has = lambda name: self.lmp.has_id("variable", name)
+        stop = Path(self.lmp.extract_variable("stop_file")) if has("stop_file") else None
         remesh_first, passes = chunk_passes(int(self.lmp.extract_global("ntimestep")) // every, self.chunks, total)
         if remesh_first:
             self.remesh()
@@ -311,8 +318,10 @@ class Remesher:
                 self.lmp.command(f"variable {name} delete")
                 self.lmp.command(f"variable {name} index {value}")
             self.lmp.file(str(runs_file))
+            if last >= total or (has("finished") and self.lmp.extract_variable("finished") == "yes"):
+                return
             # one rank's answer for all: the stop file may appear between two ranks' looks
-            if last >= total or self.world.bcast(stop.exists(), root=0):
+            if stop is not None and self.world.bcast(stop.exists(), root=0):
                 return
             self.remesh()
 
@@ -336,13 +345,17 @@ class Remesher:
         x, v, rho, types, image = self.gather()
         body = self.mobile[types[self.mobile] == BODY_TYPE]
         fluid = self.mobile[types[self.mobile] == FLUID_TYPE]
-        # the body unwrapped along x by its particles' image flags (kept by the rigid fix), and its rigid motion
-        unwrapped = x[body] + np.outer((image[body] & IMAGE_MASK) - IMAGE_MAX, [self.box_x, 0, 0])
-        centre = unwrapped.mean(axis=0)
-        r = unwrapped - centre
-        u = v[body].mean(axis=0)
-        omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[body] - u).sum(axis=0))
-        sites, inside, site_image, new_centre = self.body_sites(centre)
+        if self.body_fix is None:           # a duct: every atom back on its own site
+            sites, inside, site_image = self.sites, np.zeros(self.n, bool), np.zeros(self.n, np.int64)
+            centre = new_centre = np.zeros(3)
+        else:
+            # the body unwrapped along x by its particles' image flags (kept by the rigid fix), and its rigid motion
+            unwrapped = x[body] + np.outer((image[body] & IMAGE_MASK) - IMAGE_MAX, [self.box_x, 0, 0])
+            centre = unwrapped.mean(axis=0)
+            r = unwrapped - centre
+            u = v[body].mean(axis=0)
+            omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[body] - u).sum(axis=0))
+            sites, inside, site_image, new_centre = self.body_sites(centre)
         new_x = x.copy()
         new_x[self.walls] = sites[self.walls]
         sites, inside, site_image = sites[self.mobile], inside[self.mobile], site_image[self.mobile]
@@ -354,8 +367,9 @@ class Remesher:
         new_x[new_body], new_x[new_fluid] = sites[inside], sites[~inside]
         new_types[new_body], new_types[new_fluid] = BODY_TYPE, FLUID_TYPE
         body_image = site_image[inside]
-        new_v[new_body] = u + np.cross(omega, sites[inside] + np.outer(body_image, [self.box_x, 0, 0]) - new_centre)
-        new_rho[new_body[types[new_body] != BODY_TYPE]] = rho[body].mean()    # fluid become body: the body's density
+        if n_body:
+            new_v[new_body] = u + np.cross(omega, sites[inside] + np.outer(body_image, [self.box_x, 0, 0]) - new_centre)
+            new_rho[new_body[types[new_body] != BODY_TYPE]] = rho[body].mean()    # fluid become body: the body's density
         ends = [(fluid[x[fluid, 0] < self.h], self.box_x), (fluid[x[fluid, 0] > self.box_x - self.h], -self.box_x)]
         sources = np.vstack([x[fluid]] + [x[i] + [shift, 0, 0] for i, shift in ends])
         carried = np.column_stack([v, rho])
@@ -401,7 +415,7 @@ def main(argv: list[str]) -> int:
     if remesh_chunks > 0:
         body_fix = re.search(r"^fix\s+body\s+body\s+rigid/meso\b.*$", head, re.M)
         resuming = re.search(r"^variable\s+resuming\s+index\s+1\s*$", head, re.M) is not None
-        remesher = Remesher(lmp, remesh_chunks, body_fix[0], resuming)
+        remesher = Remesher(lmp, remesh_chunks, body_fix[0] if body_fix else None, resuming)
     start = time.perf_counter()
     if remesher is None:
         lmp.file(str(runs_file))

@@ -204,6 +204,26 @@ def test_a_remeshed_lift_deck_runs_under_the_driver_one_chunk_per_remesh(tmp_pat
     assert parsed.remeshes == [(0.672, 0.6721, 2.5, 300, 0.004)] and "remeshed" not in parsed.markers
 
 
+def test_a_remeshed_duct_deck_runs_its_steady_loop_a_part_at_a_time(tmp_path):
+    """A duct (no body) is remeshed too: its deck runs the loop a part at a time under the driver, keeps
+    the steady check and samples only at the loop's real end (a part's end jumps past the sampling)."""
+    from sph_case import field
+    from tests.conftest import load
+    scene = load("duct.toml", "sph.remesh_every=3e-6")
+    deck, _, plan = field.write_deck(scene, tmp_path)
+    text = deck.read_text()
+    assert "sph_case.regularise" in sph.deck_command(deck, 2) and plan["remesh_chunks"] == 1
+    # in whole samples, so that the sampling run starts on one and writes all its frames
+    assert plan["check_every"] * deck_dt(scene) == pytest.approx(3e-6, rel=0.2) and plan["check_every"] % plan["sample_every"] == 0
+    head, runs = split_deck(text)
+    assert "variable        total_chunks equal ${max_chunks}" in head and "variable        u_prev equal 0" in head
+    loop_end, part_end, sample = (runs.index(k) for k in ('jump SELF part_done', 'label           part_done', 'dump            field'))
+    assert loop_end < sample < part_end
+    assert not re.search(r"^fix\s+body\b", head, re.M)         # the remesher puts every atom back on its own site
+    plain_deck, _, plain = field.write_deck(load("duct.toml"), tmp_path)
+    assert "remesh_chunks index 0" in plain_deck.read_text() and plain["check_every"] > plan["check_every"]
+
+
 @pytest.mark.parametrize("name", ["lift_sphere.toml", "migration_sphere.toml"])
 def test_a_remesh_more_often_than_the_stop_checks_shortens_the_chunk(tmp_path, name):
     """Remeshes fall between chunks: asked every 7 us, the deck's 12-15 us chunk becomes 7 us (in whole

@@ -54,11 +54,20 @@ def test_unknown_section_is_refused():
 
 
 @pytest.mark.parametrize("override, allowed", [("sph.dt_factor=1.5", "(0, 1]"),
-                                               ("foam.cells_across=2", ">= 3"),
-                                               ("sph.remesh_every=1e-5", "only a sphere")])
+                                               ("foam.cells_across=2", ">= 3")])
 def test_engine_limits_are_checked_before_the_engine_starts(override, allowed):
     [line] = errors_of(override, methods=["sph", "foam"])
     assert line.startswith(override.split("=")[0]) and allowed in line
+
+
+@pytest.mark.parametrize("name", ["jeffery_l2.toml", "migration_prolate.toml"])
+def test_a_spheroid_is_not_remeshed_a_duct_and_a_sphere_are(name):
+    with pytest.raises(scenes.SceneError) as caught:
+        engine.check(load(name, "sph.remesh_every=1e-5"), ["sph"])
+    [line] = caught.value.lines
+    assert line.startswith("sph.remesh_every = 1e-05") and "only a duct or a sphere" in line
+    for fine in ("duct.toml", "migration_sphere.toml"):
+        engine.check(load(fine, "sph.remesh_every=1e-5"), ["sph"])
 
 
 def test_time_step_above_the_stability_limit():
