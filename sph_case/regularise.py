@@ -31,9 +31,12 @@ for a sphere, held (a lift deck) or free (a migration deck):
   that the sphere has the offset from them that it started with, the body the sites
   inside the sphere about its current centre (a held sphere's own sites again; a free one's change
   as it crosses the section, and its groups and rigid fix are re-made from the deck's `fix body`),
-  with its rigid motion, and the fluid the other sites, with velocities and densities the quadratic
+  with its rigid motion, and the fluid the other sites, with velocities the quadratic
   moving-least-squares fit of the old fluid's (exact on a parabolic profile, which a Shepard average
-  smooths by about 1% of the flow rate here). The rigid fix sets the body up again from its
+  smooths by about 1% of the flow rate here), and densities the fit of what each old density carries
+  beyond its kernel-summation density, on the new site's kernel sum (a sheared lattice sums 4-5e-4
+  less than the lattice; refitted as they were, the densities ratcheted down by that at each remesh
+  and the flow slowed with the Morris viscosity's 1 / (rho_i rho_j)). The rigid fix sets the body up again from its
   particles at the next run. Put back on the lattice with the flow it had, a held sphere whose lift
   had fallen from about 1.7 to 0.0-0.8 has its first lift again (docs/lift.md): what SPH carries
   round the box and what lowers the lift is the particles' arrangement, not the flow they carry.
@@ -274,6 +277,7 @@ class Remesher:
         number = lambda name: float(lmp.extract_variable(name))
         self.h, self.box_x, self.ax = number("h"), number("box_x"), number("ax")
         self.radius = number("body_a") if body_fix is not None else 0.0
+        self.rho0, self.reference = number("rho0"), lattice_sum([number("ax"), number("ay"), number("az")], self.h)
         x, _, _, types, _ = self.gather()
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
         self.walls = np.flatnonzero(types == WALL_TYPE)
@@ -325,6 +329,12 @@ class Remesher:
                 return
             self.remesh()
 
+    def kernel_density(self, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """The kernel-summation densities (summation) of the atoms `targets` among all atoms at x, periodic along x."""
+        ends = np.flatnonzero((x[:, 0] < self.h) | (x[:, 0] > self.box_x - self.h))
+        images = x[ends] + np.outer(np.where(x[ends, 0] < self.h, self.box_x, -self.box_x), [1.0, 0.0, 0.0])
+        return summation(np.vstack([x, images]), targets, self.h, self.rho0, self.reference)
+
     def body_sites(self, centre: np.ndarray, tries: int = 6):
         """remade_lattice about the sphere whose sites' centre of mass comes nearest `centre` (unwrapped):
         each site gained or lost moves it by about 7 nm here, so the sphere's centre is corrected by the
@@ -370,12 +380,19 @@ class Remesher:
         if n_body:
             new_v[new_body] = u + np.cross(omega, sites[inside] + np.outer(body_image, [self.box_x, 0, 0]) - new_centre)
             new_rho[new_body[types[new_body] != BODY_TYPE]] = rho[body].mean()    # fluid become body: the body's density
+        # the density fitted is what the continuity equation carries beyond the particles' kernel sum: it changes
+        # with the sum as they move (exactly so, unfiltered), and a lattice sums more than a sheared one (by 4-5e-4
+        # here). Refitted as it is, the density would drop by that after each remesh, as the lattice shears again,
+        # and the Morris viscosity, which goes as 1 / (rho_i rho_j), would slow the flow with it (docs/stability.md)
+        excess = rho.copy()
+        excess[fluid] -= self.kernel_density(x, fluid)
         ends = [(fluid[x[fluid, 0] < self.h], self.box_x), (fluid[x[fluid, 0] > self.box_x - self.h], -self.box_x)]
         sources = np.vstack([x[fluid]] + [x[i] + [shift, 0, 0] for i, shift in ends])
-        carried = np.column_stack([v, rho])
+        carried = np.column_stack([v, excess])
         carried = np.vstack([carried[fluid]] + [carried[i] for i, _ in ends])
         fitted = quadratic_fit(sources, carried, sites[~inside], self.h)
-        new_v[new_fluid], new_rho[new_fluid] = fitted[:, :3], fitted[:, 3]
+        new_v[new_fluid] = fitted[:, :3]
+        new_rho[new_fluid] = fitted[:, 3] + self.kernel_density(new_x, new_fluid)
         # image flags packed: the body in one piece about its unwrapped centre, the rest in the box (`set ... image`
         # segfaults here after a run)
         new_image = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int64)

@@ -138,6 +138,26 @@ def test_a_jittered_fluid_flows_slower_and_the_particle_shift_restores_it(duct, 
     assert runs["shifted"].errors["l2"] < 1.25 * runs["lattice"].errors["l2"] < runs["jittered"].errors["l2"]
 
 
+def test_a_remeshed_duct_flows_as_the_unremeshed_one_on_the_series(duct, tmp_path):
+    """sph.remesh_every = a third of a decay time: between the loop's parts every atom is put back on its
+    own starting site with the quadratic fit of the old velocities (exact on a parabola). Over three
+    decay times the duct is remeshed after every chunk but the last, samples once at the end, and flows as it does
+    unremeshed: mean velocity within 0.2%, L2 against the series within 0.1 percentage points."""
+    decay = duct(*FAST_SPH).decay_time
+    three_decays = [*FAST_SPH, f"run.end_time={3 * decay!r}", "run.steady_tolerance=1e-9"]
+    runs = {}
+    for label, extra in {"lattice": [], "remeshed": [f"sph.remesh_every={decay / 3!r}"]}.items():
+        record, _ = run_method(duct(*three_decays, *extra), "sph", tmp_path / label, np_ranks=2)
+        assert record.status == "ok" and record.message == "end_time reached before steady state", label
+        runs[label] = record
+    remeshed, lattice = runs["remeshed"], runs["lattice"]
+    chunks = remeshed.diagnostics["steps_planned"]["max_chunks"]
+    assert remeshed.diagnostics["remeshes"] == chunks - 1 >= 6 and remeshed.counts["sample_frames"] == lattice.counts["sample_frames"]
+    assert remeshed.diagnostics["remesh_body_atoms"] == [0, 0]
+    assert remeshed.diagnostics["u_mean_m_s"] == pytest.approx(lattice.diagnostics["u_mean_m_s"], rel=0.002)
+    assert abs(remeshed.errors["l2"] - lattice.errors["l2"]) < 1e-3
+
+
 def test_interrupted_run_keeps_logs_and_says_so(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "xcheck.cli", "run", str(DUCT), "--method", "sph",
