@@ -278,6 +278,7 @@ class Remesher:
         self.h, self.box_x, self.ax = number("h"), number("box_x"), number("ax")
         self.radius = number("body_a") if body_fix is not None else 0.0
         self.rho0, self.reference = number("rho0"), lattice_sum([number("ax"), number("ay"), number("az")], self.h)
+        self.filtered = lmp.extract_variable("density_filter") != "none"
         x, _, _, types, _ = self.gather()
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
         self.walls = np.flatnonzero(types == WALL_TYPE)
@@ -381,18 +382,22 @@ class Remesher:
             new_v[new_body] = u + np.cross(omega, sites[inside] + np.outer(body_image, [self.box_x, 0, 0]) - new_centre)
             new_rho[new_body[types[new_body] != BODY_TYPE]] = rho[body].mean()    # fluid become body: the body's density
         # the density fitted is what the continuity equation carries beyond the particles' kernel sum: it changes
-        # with the sum as they move (exactly so, unfiltered), and a lattice sums more than a sheared one (by 4-5e-4
-        # here). Refitted as it is, the density would drop by that after each remesh, as the lattice shears again,
-        # and the Morris viscosity, which goes as 1 / (rho_i rho_j), would slow the flow with it (docs/stability.md)
-        excess = rho.copy()
-        excess[fluid] -= self.kernel_density(x, fluid)
+        # with the sum as they move, and a lattice sums more than a sheared one (by 4-5e-4 here). Refitted as it is,
+        # the density would drop by that after each remesh, as the lattice shears again, and the Morris viscosity,
+        # which goes as 1 / (rho_i rho_j), would slow the flow with it (docs/stability.md). Unfiltered, each
+        # particle's excess is what continuity keeps; a density filter smooths the density but not the kernel sum,
+        # so there the excess would carry the disordered fluid's sums next to a body (new densities of 0.92-1.13):
+        # only the fluid's mean sum is taken out and put back
+        old_sum, excess = self.kernel_density(x, fluid), rho.copy()
+        excess[fluid] -= old_sum.mean() if self.filtered else old_sum
         ends = [(fluid[x[fluid, 0] < self.h], self.box_x), (fluid[x[fluid, 0] > self.box_x - self.h], -self.box_x)]
         sources = np.vstack([x[fluid]] + [x[i] + [shift, 0, 0] for i, shift in ends])
         carried = np.column_stack([v, excess])
         carried = np.vstack([carried[fluid]] + [carried[i] for i, _ in ends])
         fitted = quadratic_fit(sources, carried, sites[~inside], self.h)
         new_v[new_fluid] = fitted[:, :3]
-        new_rho[new_fluid] = fitted[:, 3] + self.kernel_density(new_x, new_fluid)
+        new_sum = self.kernel_density(new_x, new_fluid)
+        new_rho[new_fluid] = fitted[:, 3] + (new_sum.mean() if self.filtered else new_sum)
         # image flags packed: the body in one piece about its unwrapped centre, the rest in the box (`set ... image`
         # segfaults here after a run)
         new_image = np.full(self.n, (IMAGE_MAX << 2 * IMAGE_BITS) | (IMAGE_MAX << IMAGE_BITS) | IMAGE_MAX, dtype=np.int64)
