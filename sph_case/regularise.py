@@ -34,9 +34,10 @@ for a sphere, held (a lift deck) or free (a migration deck):
   with its rigid motion, and the fluid the other sites, with velocities the quadratic
   moving-least-squares fit of the old fluid's (exact on a parabolic profile, which a Shepard average
   smooths by about 1% of the flow rate here), and densities the fit of what each old density carries
-  beyond its kernel-summation density, on the new site's kernel sum (a sheared lattice sums 4-5e-4
-  less than the lattice; refitted as they were, the densities ratcheted down by that at each remesh
-  and the flow slowed with the Morris viscosity's 1 / (rho_i rho_j)). The rigid fix sets the body up again from its
+  beyond its kernel-summation density, on the new site's kernel sum (with a density filter, beyond
+  and on the fluid's mean kernel sum); a sheared lattice sums 4-5e-4 less than the lattice, and
+  refitted as they were, the densities ratcheted down by that at each remesh and the flow slowed
+  with the Morris viscosity's 1 / (rho_i rho_j). The rigid fix sets the body up again from its
   particles at the next run. Put back on the lattice with the flow it had, a held sphere whose lift
   had fallen from about 1.7 to 0.0-0.8 has its first lift again (docs/lift.md): what SPH carries
   round the box and what lowers the lift is the particles' arrangement, not the flow they carry.
