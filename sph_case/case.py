@@ -102,10 +102,11 @@ class Sph(Engine, method="sph"):
         "sph.filter_every": key("int", 20, "steps between two calls of the density filter and the particle shift",
                                 (lambda v: v >= 1, ">= 1")),
         "sph.remesh_every": key("float", 0.0, "a duct's or a sphere's run (flow.kind = duct, lift or migration) put "
-                                "back on its starting lattice this often [s], in whole stop-check chunks (a chunk "
-                                "shortened to it, in whole samples, where it is shorter; a duct's steady check then "
-                                "compares such chunks): the fluid's velocities and densities fitted onto it, the body "
-                                "re-made about its centre with its rigid motion (sph_case/regularise.py); 0: never",
+                                "back on its starting places (sph.initial_disorder's, if jittered) this often [s], in "
+                                "whole stop-check chunks (a chunk shortened to it, in whole samples, where it is "
+                                "shorter; a duct's steady tolerance then asked of each chunk in proportion): the "
+                                "fluid's velocities and densities fitted onto them, the body re-made about its centre "
+                                "with its rigid motion (sph_case/regularise.py); 0: never",
                                 (lambda v: v >= 0, ">= 0")),
         "sph.initial_disorder": key("float", 0.0, "the fluid particles jittered at the start, at random by up to this "
                                     "fraction of the spacing along each axis (0: the lattice; a check of how much a "

@@ -16,19 +16,26 @@ SAMPLE_DECAYS = 0.5             # averaging window after steady state, in slowes
 SAMPLE_FRAMES = 5
 
 
+def chunk_tolerance(scene, plan: dict) -> float:
+    """run.steady_tolerance, a change over one decay time, asked of one chunk of the loop in proportion
+    (a remeshed duct's chunks are shorter)."""
+    return scene.steady_tolerance * plan["check_every"] / step_plan(scene, scene.decay_time)["check_every"]
+
+
 def write_deck(scene, run_dir: Path, plates: bool = False) -> tuple[Path, Layout, dict]:
     lay = layout(scene, plates)
     plan = step_plan(scene, scene.decay_time)
     sample_every = max(1, round(SAMPLE_DECAYS * scene.decay_time / dt(scene) / (SAMPLE_FRAMES - 1)))
     plan.update(sample_every=sample_every, sample_steps=sample_every * (SAMPLE_FRAMES - 1))
     if scene["sph.remesh_every"] and not plates:
-        # remeshed more often than a decay time: the steady check compares chunks of the remesh interval
-        plan["check_every"] = remeshed_chunk(scene, plan["check_every"], sample_every)    # the samples' frames kept
+        # remeshed more often than a decay time, the loop's chunks are the remesh interval, in whole samples: the
+        # sampling run starts on one and writes all its frames
+        plan["check_every"] = remeshed_chunk(scene, plan["check_every"], sample_every)
         plan.update(max_chunks=max(2, math.ceil(scene.end_time / (plan["check_every"] * dt(scene)))),
                     remesh_chunks=remesh_chunks(scene, plan["check_every"]))
     deck = run_dir / "in.channel.lmp"
     extra = {"g": f"{scene.body_force * units.ACCELERATION:.10g}",
-             "steady_tolerance": f"{scene.steady_tolerance:g}", "dump_file": "field.dump",
+             "steady_tolerance": f"{chunk_tolerance(scene, plan):g}", "dump_file": "field.dump",
              "start_profile": start_profile(scene, lay, plates)}
     deck.write_text(deck_header(scene, lay, plan, extra) + CHANNEL_DECK.read_text())
     return deck, lay, plan
@@ -49,7 +56,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print, plates: bool = False
             change = abs(u - prev) / abs(u) if prev and u else math.nan
             say(f"sph: t = {t:8.2f} us ({t / (scene.end_time * units.TIME):4.0%} of end_time), "
                 f"u_mean = {u:.4f} m/s, change over {chunk_us:.3g} us {change:.2e} "
-                f"(steady below {scene.steady_tolerance:g})")
+                f"(steady below {chunk_tolerance(scene, plan):.3g})")
 
     samples = None
     with outcome(record):

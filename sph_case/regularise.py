@@ -281,6 +281,8 @@ class Remesher:
         self.rho0, self.reference = number("rho0"), lattice_sum([number("ax"), number("ay"), number("az")], self.h)
         self.filtered = lmp.extract_variable("density_filter") != "none"
         x, _, _, types, _ = self.gather()
+        if body_fix is None and np.any(types == BODY_TYPE):
+            raise ValueError("the deck has body atoms but no `fix body body rigid/meso` line to re-make it from")
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
         self.walls = np.flatnonzero(types == WALL_TYPE)
         if resuming:

@@ -140,22 +140,28 @@ def test_a_jittered_fluid_flows_slower_and_the_particle_shift_restores_it(duct, 
 
 def test_a_remeshed_duct_flows_as_the_unremeshed_one_on_the_series(duct, tmp_path):
     """sph.remesh_every = a third of a decay time: between the loop's parts every atom is put back on its
-    own starting site with the quadratic fit of the old velocities (exact on a parabola). Over three
-    decay times the duct is remeshed after every chunk but the last, samples once at the end, and flows as it does
-    unremeshed: mean velocity within 0.2%, L2 against the series within 0.1 percentage points."""
+    own starting site, with the quadratic fit of the old velocities (exact on a parabola) and its
+    density's excess over its kernel sum. Over three decay times the duct is remeshed after every chunk
+    but the last, samples all its frames once at the end, and flows as it does unremeshed: mean
+    velocity within 0.2%, L2 against the series within 0.1 percentage points (refitting the densities
+    as they were lowered them at every remesh and slowed the flow by about 0.09% each). With the
+    scene's steady tolerance, a change per decay time asked of each chunk in proportion, it stops
+    steady in a part before the last."""
     decay = duct(*FAST_SPH).decay_time
     three_decays = [*FAST_SPH, f"run.end_time={3 * decay!r}", "run.steady_tolerance=1e-9"]
+    every = f"sph.remesh_every={decay / 3!r}"
     runs = {}
-    for label, extra in {"lattice": [], "remeshed": [f"sph.remesh_every={decay / 3!r}"]}.items():
-        record, _ = run_method(duct(*three_decays, *extra), "sph", tmp_path / label, np_ranks=2)
-        assert record.status == "ok" and record.message == "end_time reached before steady state", label
+    for label, extra in {"lattice": three_decays, "remeshed": [*three_decays, every], "steady": [*FAST_SPH, every]}.items():
+        record, _ = run_method(duct(*extra), "sph", tmp_path / label, np_ranks=2)
+        assert record.status == "ok" and record.diagnostics["steady"] == (label == "steady"), label
         runs[label] = record
-    remeshed, lattice = runs["remeshed"], runs["lattice"]
+    remeshed, lattice, steady = runs["remeshed"], runs["lattice"], runs["steady"]
     chunks = remeshed.diagnostics["steps_planned"]["max_chunks"]
-    assert remeshed.diagnostics["remeshes"] == chunks - 1 >= 6 and remeshed.counts["sample_frames"] == lattice.counts["sample_frames"]
-    assert remeshed.diagnostics["remesh_body_atoms"] == [0, 0]
+    assert remeshed.diagnostics["remeshes"] == chunks - 1 >= 6 and remeshed.diagnostics["remesh_body_atoms"] == [0, 0]
+    assert remeshed.counts["sample_frames"] == steady.counts["sample_frames"] == field.SAMPLE_FRAMES
     assert remeshed.diagnostics["u_mean_m_s"] == pytest.approx(lattice.diagnostics["u_mean_m_s"], rel=0.002)
     assert abs(remeshed.errors["l2"] - lattice.errors["l2"]) < 1e-3
+    assert 1 <= steady.diagnostics["remeshes"] < steady.diagnostics["steps_planned"]["max_chunks"] - 1
 
 
 def test_interrupted_run_keeps_logs_and_says_so(tmp_path):

@@ -222,6 +222,10 @@ def test_a_remeshed_duct_deck_runs_its_steady_loop_a_part_at_a_time(tmp_path):
     assert not re.search(r"^fix\s+body\b", head, re.M)         # the remesher puts every atom back on its own site
     plain_deck, _, plain = field.write_deck(load("duct.toml"), tmp_path)
     assert "remesh_chunks index 0" in plain_deck.read_text() and plain["check_every"] > plan["check_every"]
+    # the steady check's change per decay time asked of each shorter chunk in proportion
+    asked = float(re.search(r"variable\s+steady_tolerance index (\S+)", text)[1])
+    assert asked == pytest.approx(scene.steady_tolerance * plan["check_every"] / plain["check_every"], rel=1e-3)
+    assert f"steady_tolerance index {scene.steady_tolerance:g}" in plain_deck.read_text()
 
 
 @pytest.mark.parametrize("name", ["lift_sphere.toml", "migration_sphere.toml"])
