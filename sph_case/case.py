@@ -106,7 +106,7 @@ class Sph(Engine, method="sph"):
                                 "whole stop-check chunks (a chunk shortened to it, in whole samples, where it is "
                                 "shorter; a duct's steady tolerance then asked of each chunk in proportion): the "
                                 "fluid's velocities and densities fitted onto them, the body re-made about its centre "
-                                "with its rigid motion (sph_case/regularise.py); 0: never",
+                                "with its rigid motion (sph_case/remesh.py); 0: never",
                                 (lambda v: v >= 0, ">= 0")),
         "sph.initial_disorder": key("float", 0.0, "the fluid particles jittered at the start, at random by up to this "
                                     "fraction of the spacing along each axis (0: the lattice; a check of how much a "

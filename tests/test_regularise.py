@@ -9,8 +9,9 @@ import pytest
 
 from sph_case import lammps as sph
 from sph_case.deck import dt as deck_dt
-from sph_case.regularise import (SHIFT_DEADBAND, chunk_passes, lattice_sum, lucy, quadratic_fit, remade_lattice, shepard,
-                                 shift, split_deck, summation)
+from sph_case.kernels import lattice_sum, lucy, quadratic_fit, shepard, summation
+from sph_case.regularise import SHIFT_DEADBAND, shift, split_deck
+from sph_case.remesh import chunk_passes, remade_lattice
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
