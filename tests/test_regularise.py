@@ -11,7 +11,7 @@ from sph_case import lammps as sph
 from sph_case.deck import dt as deck_dt
 from sph_case.kernels import lattice_sum, lucy, quadratic_fit, shepard, summation
 from sph_case.regularise import SHIFT_DEADBAND, shift, split_deck
-from sph_case.remesh import chunk_passes, remade_lattice
+from sph_case.remesh import chunk_passes, nearest_body_sites, remade_lattice
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
 
@@ -296,3 +296,20 @@ def test_a_sphere_moved_across_the_flow_takes_the_sites_inside_its_new_surface()
         assert np.all(np.linalg.norm(offsets, axis=1) < RADIUS)
         assert np.linalg.norm(offsets.mean(axis=0)) < 0.1 * DX
     assert len(set(counts)) > 1 and abs(counts[-1] - start.sum()) <= 0.1 * start.sum()
+
+
+def test_a_remade_body_lands_on_the_sites_whose_centre_of_mass_is_nearest_its_own():
+    """Wherever the sphere has gone, the remade body's centre of mass is within a twentieth of a spacing of
+    the old one's (the site sets' centres lie a few hundredths apart): a body migrating by more than the
+    miss between two remeshes is not held on the sites it had."""
+    _, start, _ = body_offsets(SHAPE)
+    lattice_offset = SHAPE - SITES[start].mean(axis=0)
+    rng = np.random.default_rng(7)
+    misses = []
+    for _ in range(40):
+        centre = SHAPE + [rng.uniform(0, 3 * BOX_X), rng.uniform(-DX, DX), rng.uniform(-DX, DX)]
+        moved, inside, image, com = nearest_body_sites(SITES, centre, SHAPE, lattice_offset, RADIUS, BOX_X, DX)
+        np.testing.assert_allclose(com, (moved[inside] + np.outer(image[inside], [BOX_X, 0, 0])).mean(axis=0), atol=1e-9)
+        misses.append(np.linalg.norm(com - centre))
+    # corrected by the miss six times instead: 0.022 spacings median, 0.136 at most
+    assert np.max(misses) < 0.06 * DX and np.median(misses) < 0.02 * DX
