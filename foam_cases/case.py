@@ -136,6 +136,9 @@ class Foam(Engine, method="foam"):
                                   "symmetry line, or a grid over its quadrant)",
                                   (lambda v: len(v) >= 3 and v[0] == 0 and all(b > a for a, b in zip(v, v[1:]))
                                    and v[-1] < 1, "at least three increasing values in [0, 1), the first 0")),
+        "foam.map_meshes": key("int", 2, "migration: the lift map on the scene's mesh only (1), or first on the "
+                               "coarser one too (2), whose trajectory gives the mesh uncertainty",
+                               (lambda v: v in (1, 2), "1 or 2")),
         "bench.foam_cells_across": key("vector", [10, 20, 40], "bench, duct and lift: OpenFOAM cells across",
                                        (lambda v: len(v) >= 3 and min(v) >= MIN_ACROSS,
                                         f"at least three values >= {MIN_ACROSS}")),
@@ -201,8 +204,8 @@ class Foam(Engine, method="foam"):
         where = liftmap.layout(scene)
         n = len(liftmap.points(scene, where)) * len(lift.orientations(scene, where))
         return {"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant", "map_points": n,
-                "meshes": f"{lift.coarse_cells(scene)} and {scene['foam.cells_across']} cells across",
-                "held_solves_about": 2 * n * (3 + len(where["axes"]))}
+                "meshes": " and ".join(f"{across}" for across in liftmap.meshes(scene)) + " cells across",
+                "held_solves_about": len(liftmap.meshes(scene)) * n * (3 + len(where["axes"]))}
 
     def resumes(self, scene, run_dir):
         return scene.observable == "trajectory" and liftmap.resumes(run_dir)

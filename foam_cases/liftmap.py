@@ -14,8 +14,8 @@ A prolate released on a line with its axis in the line's flow-gradient plane tum
 is held at `foam.orbit_orientations` orientations over a half turn (its quasi-steady orbit, the
 torque-free rate at each), and the trajectory integrates the orientation with the position, so
 each orientation counts by its dwell time (quasisteady.py; the orbit averages per point are in
-the record). Two meshes, the coarse one's COARSE x the background cells (as lift.py): the coarse
-map's trajectory gives the mesh uncertainty.
+the record). Two meshes (`foam.map_meshes`), the coarse one's COARSE x the background cells (as
+lift.py): the coarse map's trajectory gives the mesh uncertainty.
 """
 from __future__ import annotations
 
@@ -193,8 +193,13 @@ def resumes(run_dir: Path) -> bool:
     return any(Path(run_dir).glob(f"n*/*/{POINT_FILE}"))
 
 
+def meshes(scene) -> list[int]:
+    """The maps' background cells across, the scene's mesh last: with foam.map_meshes = 2 the coarser one first."""
+    return [lift.coarse_cells(scene), scene["foam.cells_across"]][2 - scene["foam.map_meshes"]:]
+
+
 def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False):
-    """The map on two meshes and the trajectory each gives; (RunRecord, the fine mesh's trajectory)."""
+    """The map on its meshes and the trajectory each gives; (RunRecord, the fine mesh's trajectory)."""
     record = RunRecord(method="foam", ranks=np_ranks)
     where = layout(scene)
     mid = np.array(scene.sizes) / 2
@@ -202,7 +207,7 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: b
     axis = np.asarray(scene["particle.axis"], float) / np.linalg.norm(scene["particle.axis"])
     raw, found, maps, ends = None, {}, {}, {}
     with outcome(record):
-        for across in (lift.coarse_cells(scene), scene["foam.cells_across"]):
+        for across in meshes(scene):
             maps[f"n{across}"] = solve_map(scene, run_dir, across, where, np_ranks, found, say, resume)
         write_table(run_dir / "lift_map.csv", maps)
         record.files["lift_map"] = "lift_map.csv"
@@ -217,14 +222,15 @@ def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: b
             raw = path                                # the scene's mesh comes last
             say(f"foam: {mesh} map: {why} at t = {path['t'][-1] * 1e6:.1f} us, (y, z) = "
                 f"({path['centre'][-1, 1] * 1e6:.4f}, {path['centre'][-1, 2] * 1e6:.4f}) um")
-        coarse, fine = (ends[f"n{n}"] for n in (lift.coarse_cells(scene), scene["foam.cells_across"]))
-        shift = np.abs(np.subtract(fine["final_m"], coarse["final_m"]))[1:]
+        fine, shift = ends[f"n{scene['foam.cells_across']}"], None
+        if scene["foam.map_meshes"] == 2:
+            shift = np.abs(np.subtract(fine["final_m"], ends[f"n{lift.coarse_cells(scene)}"]["final_m"]))[1:].tolist()
         record.counts = {"map_points": len(maps[f"n{scene['foam.cells_across']}"]),
                          "solves": sum(r["solves"] for rows in maps.values() for r in rows),
                          "cells": max(r["cells"] for rows in maps.values() for r in rows)}
         record.diagnostics.update({"map": "line " + "xyz"[where["line"]] if where["line"] else "quadrant",
                                    "map_positions": scene["foam.map_positions"], "ends": ends,
-                                   "ended": fine["ended"], "final_mesh_change_m": shift.tolist(),
+                                   "ended": fine["ended"], "final_mesh_change_m": shift,
                                    "mobility_step_m_s": MOBILITY_STEP * scene.u_max,
                                    # the points' own wall times, those of earlier attempts a resume read back too
                                    "map_wall_time_s": sum(r.get("wall_time_s", 0.0) for rows in maps.values()

@@ -449,13 +449,14 @@ def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_pat
 
 def test_foam_lift_map_of_a_tumbling_prolate_turns_it_at_jefferys_rate_and_keeps_the_mirror_symmetry(tmp_path):
     """A lambda = 2 prolate released along the flow on the z line tumbles: each map point held at four
-    orientations over a half turn on the lift test's coarse mesh. On the centre, where the shear
+    orientations over a half turn on the lift test's coarse mesh (only: foam.map_meshes = 1). On the centre, where the shear
     vanishes, the lift and the rate are small against those off it, and the mirror the interpolation
     relies on holds (the tilted orientations' rates opposite); off it the rate across the flow is about lambda^2 x the
     rate along it (Jeffery), U_p is within 6% of the undisturbed velocity, slowest across the flow;
     the integrated orbit tumbles with a period within 10% of Jeffery's at the local shear."""
     scene = load("migration_sphere.toml", *LIFT_MESH, "particle.semi_axes=[2.4e-6, 1.2e-6, 1.2e-6]",
-                 "foam.map_positions=[0.0, 0.2, 0.4]", "foam.orbit_orientations=4", "compare.methods=['foam']")
+                 "foam.map_positions=[0.0, 0.2, 0.4]", "foam.orbit_orientations=4", "foam.map_meshes=1",
+                 "compare.methods=['foam']")
     record, result = run_method(scene, "foam", tmp_path, 2)
     assert record.status == "ok", record.message
     rows = [r for r in csv.DictReader(open(tmp_path / "lift_map.csv")) if r["mesh"] == "n8"]

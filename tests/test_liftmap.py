@@ -65,23 +65,40 @@ def test_lift_map_over_a_quadrant_mirrors_by_parity_and_integrates_both_directio
     assert path["centre"][-1, 1:] == pytest.approx([-Q_STAR, Q_STAR / 2], rel=1e-3)
 
 
+def keep_points(run_dir, scene, where):
+    """The results of every point of the scene's map, as a killed run kept them on 16 cells across."""
+    for k, centre in enumerate(liftmap.points(scene, where)):
+        folder = run_dir / "n16" / f"z{(centre[2] - 6e-6) / 6e-6:+.3f}"
+        folder.mkdir(parents=True)
+        (folder / liftmap.POINT_FILE).write_text(json.dumps({
+            "point": folder.name, "centre_m": centre.tolist(), "lateral_force_N": [k * 1e-10],
+            "resistance_N_s_m": [[6e-8]], "u_p_m_s": 1.0, "omega_rad_s": [0.0, -1e4 * k, 0.0], "residual": [0, 0],
+            "solves": 4, "cells": 100, "state": [1.0, -1e4 * k], "jacobian": [[1.0, 0.0], [0.0, 1.0]]}))
+
+
 def test_lift_map_resume_reads_back_the_points_a_killed_run_finished(tmp_path):
     """Each held point keeps its result in its case folder; --resume reads those back instead of
     meshing and solving them again (here every point: nothing runs)."""
     scene = load("migration_sphere.toml", "foam.map_positions=[0.0, 0.3, 0.6]")
     where = liftmap.layout(scene)
     assert where["line"] == 2 and where["spin_axes"] == [1]
-    for k, centre in enumerate(liftmap.points(scene, where)):
-        folder = tmp_path / "n16" / f"z{(centre[2] - 6e-6) / 6e-6:+.3f}"
-        folder.mkdir(parents=True)
-        (folder / liftmap.POINT_FILE).write_text(json.dumps({
-            "point": folder.name, "centre_m": centre.tolist(), "lateral_force_N": [k * 1e-10],
-            "resistance_N_s_m": [[6e-8]], "u_p_m_s": 1.0, "omega_rad_s": [0.0, -1e4 * k, 0.0], "residual": [0, 0],
-            "solves": 4, "cells": 100, "state": [1.0, -1e4 * k], "jacobian": [[1.0, 0.0], [0.0, 1.0]]}))
+    keep_points(tmp_path, scene, where)
     assert liftmap.resumes(tmp_path)
     found = {}
     rows = liftmap.solve_map(scene, tmp_path, 16, where, 1, found, lambda line: None, resume=True)
     assert [r["lateral_force_N"][0] for r in rows] == pytest.approx([0.0, 1e-10, 2e-10]) and sorted(found) == [(0, 0), (1, 0), (2, 0)]
+
+
+def test_a_lift_map_on_the_scenes_mesh_only_solves_no_coarser_one(tmp_path):
+    """foam.map_meshes = 1: the map and its trajectory on the scene's mesh, no mesh uncertainty (here the
+    points read back, as above: a coarser mesh would have to be solved)."""
+    scene = load("migration_sphere.toml", "foam.map_positions=[0.0, 0.3, 0.6]", "foam.map_meshes=1")
+    keep_points(tmp_path, scene, liftmap.layout(scene))
+    assert liftmap.meshes(scene) == [16] and liftmap.meshes(load("migration_sphere.toml")) == [12, 16]
+    record, _ = liftmap.run_trajectory(scene, tmp_path, say=lambda line: None, resume=True)
+    assert record.status == "ok", record.message
+    assert record.diagnostics["final_mesh_change_m"] is None and list(record.diagnostics["ends"]) == ["n16"]
+    assert {line.split(",")[0] for line in (tmp_path / "lift_map.csv").read_text().splitlines()[1:]} == {"n16"}
 
 
 # A prolate tumbling on the z line: Jeffery's rate at the local shear G q (lambda = 3) and a lift odd in q
