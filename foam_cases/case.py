@@ -116,6 +116,11 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print):
     return record, samples
 
 
+def coarsest_cells(scene) -> int:
+    """The background cells across of the coarsest mesh a lift (two meshes) or a lift map (foam.map_meshes) solves."""
+    return min(liftmap.meshes(scene)) if scene.observable == "trajectory" else lift.coarse_cells(scene)
+
+
 class Foam(Engine, method="foam"):
     labels = {"field": "OpenFOAM", "rotation": "OpenFOAM quasi-static", "force": "OpenFOAM (particle frame)",
               "trajectory": "OpenFOAM lift map"}
@@ -151,10 +156,10 @@ class Foam(Engine, method="foam"):
             raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
         if scene.observable in ("force", "trajectory"):
             # a particle inside one background cell may cut no cell edge: snappyHexMesh would not find it
-            cell, diameter = scene.short_side / lift.coarse_cells(scene), 2 * scene["particle.semi_axes"][1]
+            cell, diameter = scene.short_side / coarsest_cells(scene), 2 * scene["particle.semi_axes"][1]
             if cell > diameter:
-                least = math.ceil(scene.short_side / diameter / lift.COARSE)
-                raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: the coarser mesh's background "
+                least = math.ceil(scene.short_side / diameter * scene["foam.cells_across"] / coarsest_cells(scene))
+                raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: the coarsest mesh's background "
                                   f"cell ({cell * 1e6:.3g} um) is wider than the particle's minor diameter "
                                   f"({diameter * 1e6:.3g} um), allowed: >= {least}"])
         if scene.observable == "force":
@@ -186,7 +191,7 @@ class Foam(Engine, method="foam"):
             raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: the release lies at "
                               f"{offset.max():.3g} of the half-side, outside the map, allowed: a last position "
                               f">= {offset.max():.3g}"])
-        coarse = lift.coarse_surface_cell(scene)
+        coarse = scene.short_side / coarsest_cells(scene) / 2 ** scene["foam.surface_level"]
         reaches = [axis for _, axis in lift.orientations(scene, where)]
         for centre in liftmap.points(scene, where):
             gap = min(min(scene.wall_gaps(scene["particle.semi_axes"], centre, turned)) for turned in reaches)
@@ -194,7 +199,7 @@ class Foam(Engine, method="foam"):
                 where_um = ", ".join(f"{v * 1e6:.4g}" for v in centre[1:])
                 raise SceneError([f"foam.map_positions = {scene['foam.map_positions']!r}: at (y, z) = ({where_um}) um "
                                   f"the particle's gap to the wall ({max(gap, 0.0) * 1e6:.3g} um) is below two surface cells of "
-                                  f"the coarser mesh ({2 * coarse * 1e6:.3g} um), allowed: smaller fractions"])
+                                  f"the coarsest mesh ({2 * coarse * 1e6:.3g} um), allowed: smaller fractions"])
 
     def plan(self, scene):
         """The lift map's size: points, meshes and the held solves it takes (4-5 per point and mesh,

@@ -14,8 +14,8 @@ A prolate released on a line with its axis in the line's flow-gradient plane tum
 is held at `foam.orbit_orientations` orientations over a half turn (its quasi-steady orbit, the
 torque-free rate at each), and the trajectory integrates the orientation with the position, so
 each orientation counts by its dwell time (quasisteady.py; the orbit averages per point are in
-the record). Two meshes (`foam.map_meshes`), the coarse one's COARSE x the background cells (as
-lift.py): the coarse map's trajectory gives the mesh uncertainty.
+the record). Two meshes unless `foam.map_meshes` = 1, the coarse one's COARSE x the background cells
+(as lift.py): the coarse map's trajectory gives the mesh uncertainty.
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def solve_map(scene, run_dir: Path, across: int, where: dict, np_ranks: int, fou
     """Each map point (and orientation) held on a mesh of `across` background cells: its free motion
     and lateral resistance. `found` carries each (point, orientation)'s last (state, Jacobian): on
     the coarse mesh a solve starts from the undisturbed motion less the previous solve's lag behind
-    it and from its Jacobian, on the fine mesh from the coarse mesh's solution there. Each result is
+    it and from its Jacobian, on the fine mesh after a coarse one from the coarse mesh's solution there. Each result is
     kept in its case folder (point.json); with `resume`, one that has it is read back, not solved."""
     rows, step, lags = [], MOBILITY_STEP * scene.u_max, {}
     mid = np.array(scene.sizes) / 2

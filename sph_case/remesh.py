@@ -53,17 +53,17 @@ def remade_lattice(sites: np.ndarray, centre: np.ndarray, shape_centre: np.ndarr
     return moved, inside, image
 
 
-def nearest_body_sites(sites: np.ndarray, centre: np.ndarray, shape_centre: np.ndarray, lattice_offset: np.ndarray,
-                       radius: float, box_x: float, ax: float, reach: int = 80):
+def nearest_body_sites(sites: np.ndarray, centre: np.ndarray, miss: np.ndarray, shape_centre: np.ndarray,
+                       lattice_offset: np.ndarray, radius: float, box_x: float, ax: float, reach: int = 80):
     """remade_lattice about the sphere whose sites' centre of mass comes nearest the body's, `centre`
-    (unwrapped). Along x the lattice follows the sphere, so that any miss there is taken out exactly;
+    (unwrapped), less what the earlier remeshes' centres have missed, `miss` (the Remesher's docstring). Along x the lattice follows the sphere, so that any miss there is taken out exactly;
     across the flow the sites stay and the centres of mass the site sets can have lie 10-26 nm apart
     here: the sphere's centre is scanned over a grid of (2 reach + 1)^2 points within a spacing of
-    `centre` + `lattice_offset` (6 nm apart here) and the set nearest kept: across 200 random places
-    a miss of 5 nm median, 22 nm at most, in 0.05 s. (Corrected by the miss six times instead, the
-    search missed by 8 nm median but up to 63 nm, and a free sphere migrating 39 nm between two
-    remeshes was re-made on the same sites each time: held where it was.) Returns the sites, which
-    are the body's, their x images and the body's new centre of mass."""
+    `centre` + `lattice_offset` (6 nm apart here) and the set nearest among them kept: across 200
+    random places a miss of 5 nm median, 22 nm at most, in 0.05 s (corrected by the miss six times
+    instead, 8 nm median but up to 63 nm). Returns the sites, which are the body's, their x images
+    and the body's new centre of mass, and the miss carried on."""
+    centre = centre - miss
     shape = centre + lattice_offset
     moved, _, image = remade_lattice(sites, shape, shape_centre, radius, box_x, ax)
     unwrapped = moved + np.outer(image, [box_x, 0.0, 0.0])
@@ -80,9 +80,12 @@ def nearest_body_sites(sites: np.ndarray, centre: np.ndarray, shape_centre: np.n
         k = int(np.argmin(miss))
         if miss[k] < best[0]:
             best = (miss[k], centre[0] - com[k, 0], dy, steps[k])
+    if not np.isfinite(best[0]):
+        raise ValueError(f"no lattice site lies inside the sphere (radius {radius:g}) near {centre.tolist()}")
     shape = shape + best[1:]
     moved, inside, image = remade_lattice(sites, shape, shape_centre, radius, box_x, ax)
-    return moved, inside, image, (moved[inside] + np.outer(image[inside], [box_x, 0.0, 0.0])).mean(axis=0)
+    com = (moved[inside] + np.outer(image[inside], [box_x, 0.0, 0.0])).mean(axis=0)
+    return moved, inside, image, com, com - centre
 
 
 def chunk_passes(done: int, chunks: int, total: int) -> tuple[bool, list[tuple[int, int]]]:
@@ -100,7 +103,14 @@ class Remesher:
     the deck's starting lattice in between (module docstring). The deck is periodic along x and holds
     one rigid sphere, held or free, fix `body` (re-made from the deck's own `fix body` command,
     `body_fix`, where the body's sites change), or none (a duct: `body_fix` None, every atom back on
-    its own site). The starting lattice is kept in the run folder, for a resumed run."""
+    its own site). The starting lattice is kept in the run folder, for a resumed run.
+
+    The site sets the body can be re-made on have centres of mass about 10-26 nm apart across the
+    flow. Re-made on the set nearest its centre each time, a body moving less than half that between
+    two remeshes was put back on the same sites every time (39 nm back each time, with the sets found
+    by correcting the miss six times: held where it was). So the miss is carried on: each remesh
+    aims at the centre less what the remade centres have missed so far, which keeps that sum within
+    the sets' spacing and the body on its path over many remeshes."""
 
     SITES = Path("remesh_sites.npz")
 
@@ -118,9 +128,12 @@ class Remesher:
             raise ValueError("the deck has body atoms but no `fix body body rigid/meso` line to re-make it from")
         self.mobile = np.flatnonzero(types != WALL_TYPE)       # the fluid and the body: never the walls
         self.walls = np.flatnonzero(types == WALL_TYPE)
+        # what the body's remade centres of mass have missed, in all: aimed at next time (the Remesher's docstring)
+        self.miss = np.zeros(3)
         if resuming:
             kept = np.load(self.SITES)
             self.sites, self.shape_centre, self.lattice_offset = (kept[k] for k in ("lattice", "shape_centre", "lattice_offset"))
+            self.miss = kept["miss"] if "miss" in kept else self.miss
         else:
             # every atom's starting place: the walls move along x with the lattice, so that the fluid next to
             # them sits as it started (uniform along x and at rest, they are otherwise the same walls)
@@ -129,9 +142,15 @@ class Remesher:
                 self.shape_centre = np.array([number(f"body_{k}") for k in "xyz"])
                 # the body's centre of mass sits off the sphere's centre by the lattice's asymmetry about it
                 self.lattice_offset = self.shape_centre - x[types == BODY_TYPE].mean(axis=0)
-            if self.world.rank == 0:
-                np.savez(self.SITES, lattice=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset)
-            self.world.Barrier()
+            self.keep()
+
+    def keep(self) -> None:
+        """The starting lattice and the miss, for a resumed run (one the last remesh wrote: a run resumed from an
+        older checkpoint aims at a miss a little later than its own, within the site sets' spacing)."""
+        if self.world.rank == 0:
+            np.savez(self.SITES, lattice=self.sites, shape_centre=self.shape_centre, lattice_offset=self.lattice_offset,
+                     miss=self.miss)
+        self.world.Barrier()
 
     def gather(self):
         get = lambda name, kind, k: np.ctypeslib.as_array(self.lmp.gather_atoms(name, kind, k)).copy()
@@ -187,8 +206,9 @@ class Remesher:
             r = unwrapped - centre
             u = v[body].mean(axis=0)
             omega = np.linalg.solve(np.sum(r**2) * np.eye(3) - r.T @ r, np.cross(r, v[body] - u).sum(axis=0))
-            sites, inside, site_image, new_centre = nearest_body_sites(
-                self.sites, centre, self.shape_centre, self.lattice_offset, self.radius, self.box_x, self.ax)
+            sites, inside, site_image, new_centre, self.miss = nearest_body_sites(
+                self.sites, centre, self.miss, self.shape_centre, self.lattice_offset, self.radius, self.box_x, self.ax)
+            self.keep()
         new_x = x.copy()
         new_x[self.walls] = sites[self.walls]
         sites, inside, site_image = sites[self.mobile], inside[self.mobile], site_image[self.mobile]

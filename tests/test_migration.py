@@ -221,6 +221,17 @@ def test_a_lift_map_it_cannot_hold_is_refused_in_one_line(settings, name, why, c
     assert len(lines) == 1 and lines[0].startswith(f"error: {name}") and why in lines[0], lines
 
 
+def test_a_lift_map_on_one_mesh_is_held_as_near_the_wall_as_that_mesh_allows(capsys):
+    """A gap of 0.22 um at the map's last point: below two surface cells of the coarser mesh (12 cells
+    across, 0.25 um), above two of the scene's (16, 0.19 um), which foam.map_meshes = 1 solves alone."""
+    near = ["--set", "foam.map_positions=[0.0,0.3,0.663]"]
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "foam", "--plan", *near]) == 2
+    assert "two surface cells of the coarsest mesh (0.25 um)" in capsys.readouterr().err
+    assert main(["run", str(SCENES / "migration_sphere.toml"), "--method", "foam", "--plan", *near,
+                 "--set", "foam.map_meshes=1"]) == 0
+    assert "meshes 16 cells across" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("scene, setting", [("duct.toml", "fluid.viscosity=1e9"), ("lift_sphere.toml", "fluid.density=1.0"),
                                             ("jeffery_l2.toml", "flow.shear_rate=1e12"),
                                             ("migration_sphere.toml", "fluid.viscosity=1e9")])

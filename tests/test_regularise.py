@@ -300,16 +300,30 @@ def test_a_sphere_moved_across_the_flow_takes_the_sites_inside_its_new_surface()
 
 def test_a_remade_body_lands_on_the_sites_whose_centre_of_mass_is_nearest_its_own():
     """Wherever the sphere has gone, the remade body's centre of mass is within a twentieth of a spacing of
-    the old one's (the site sets' centres lie a few hundredths apart): a body migrating by more than the
-    miss between two remeshes is not held on the sites it had."""
+    the old one's (the site sets' centres lie a few hundredths apart)."""
     _, start, _ = body_offsets(SHAPE)
     lattice_offset = SHAPE - SITES[start].mean(axis=0)
     rng = np.random.default_rng(7)
     misses = []
     for _ in range(40):
         centre = SHAPE + [rng.uniform(0, 3 * BOX_X), rng.uniform(-DX, DX), rng.uniform(-DX, DX)]
-        moved, inside, image, com = nearest_body_sites(SITES, centre, SHAPE, lattice_offset, RADIUS, BOX_X, DX)
-        np.testing.assert_allclose(com, (moved[inside] + np.outer(image[inside], [BOX_X, 0, 0])).mean(axis=0), atol=1e-9)
+        _, _, _, com, miss = nearest_body_sites(SITES, centre, np.zeros(3), SHAPE, lattice_offset, RADIUS, BOX_X, DX)
+        assert miss == pytest.approx(com - centre, abs=1e-12)
         misses.append(np.linalg.norm(com - centre))
     # corrected by the miss six times instead: 0.022 spacings median, 0.136 at most
     assert np.max(misses) < 0.06 * DX and np.median(misses) < 0.02 * DX
+
+
+@pytest.mark.parametrize("step", [0.004, 0.013])
+def test_a_body_remeshed_more_often_than_its_sites_change_still_moves_as_it_moved(step):
+    """A body moving across the flow by less than the site sets' spacing between two remeshes: remade on
+    the set nearest it each time it would be put back where it was every time (at 0.004 spacings a
+    remesh, never moving); the miss carried on, 30 remeshes later it is where its motion took it
+    (within the sets' spacing), for a slow and a faster motion."""
+    _, start, _ = body_offsets(SHAPE)
+    lattice_offset = SHAPE - SITES[start].mean(axis=0)
+    centre, miss, velocity = SITES[start].mean(axis=0), np.zeros(3), np.array([0.3, 0.6, 0.8]) * step * DX
+    moved = centre + 30 * velocity
+    for _ in range(30):
+        _, _, _, centre, miss = nearest_body_sites(SITES, centre + velocity, miss, SHAPE, lattice_offset, RADIUS, BOX_X, DX)
+    assert np.linalg.norm(centre - moved) < 0.05 * DX and np.linalg.norm(miss) < 0.05 * DX
