@@ -56,7 +56,8 @@ def remade_lattice(sites: np.ndarray, centre: np.ndarray, shape_centre: np.ndarr
 def nearest_body_sites(sites: np.ndarray, centre: np.ndarray, miss: np.ndarray, shape_centre: np.ndarray,
                        lattice_offset: np.ndarray, radius: float, box_x: float, ax: float, reach: int = 80):
     """remade_lattice about the sphere whose sites' centre of mass comes nearest the body's, `centre`
-    (unwrapped), less what the earlier remeshes' centres have missed, `miss` (the Remesher's docstring). Along x the lattice follows the sphere, so that any miss there is taken out exactly;
+    (unwrapped), less what the earlier remeshes' centres have missed, `miss` (the Remesher's
+    docstring). Along x the lattice follows the sphere, so that any miss there is taken out exactly;
     across the flow the sites stay and the centres of mass the site sets can have lie 10-26 nm apart
     here: the sphere's centre is scanned over a grid of (2 reach + 1)^2 points within a spacing of
     `centre` + `lattice_offset` (6 nm apart here) and the set nearest among them kept: across 200
@@ -76,10 +77,10 @@ def nearest_body_sites(sites: np.ndarray, centre: np.ndarray, miss: np.ndarray, 
         inside = (relative[:, 1] - dy) ** 2 < room
         count = inside.sum(axis=1)
         com = inside @ position / np.maximum(count, 1)[:, None]
-        miss = np.where(count > 0, np.hypot(com[:, 1] - centre[1], com[:, 2] - centre[2]), np.inf)
-        k = int(np.argmin(miss))
-        if miss[k] < best[0]:
-            best = (miss[k], centre[0] - com[k, 0], dy, steps[k])
+        off = np.where(count > 0, np.hypot(com[:, 1] - centre[1], com[:, 2] - centre[2]), np.inf)
+        k = int(np.argmin(off))
+        if off[k] < best[0]:
+            best = (off[k], centre[0] - com[k, 0], dy, steps[k])
     if not np.isfinite(best[0]):
         raise ValueError(f"no lattice site lies inside the sphere (radius {radius:g}) near {centre.tolist()}")
     shape = shape + best[1:]
