@@ -195,7 +195,8 @@ def resumes(run_dir: Path) -> bool:
 
 def meshes(scene) -> list[int]:
     """The maps' background cells across, the scene's mesh last: with foam.map_meshes = 2 the coarser one first."""
-    return [lift.coarse_cells(scene), scene["foam.cells_across"]][2 - scene["foam.map_meshes"]:]
+    fine = scene["foam.cells_across"]
+    return [lift.coarse_cells(scene), fine] if scene["foam.map_meshes"] == 2 else [fine]
 
 
 def run_trajectory(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False):

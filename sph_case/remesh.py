@@ -107,11 +107,10 @@ class Remesher:
     its own site). The starting lattice is kept in the run folder, for a resumed run.
 
     The site sets the body can be re-made on have centres of mass about 10-26 nm apart across the
-    flow. Re-made on the set nearest its centre each time, a body moving less than half that between
-    two remeshes was put back on the same sites every time (39 nm back each time, with the sets found
-    by correcting the miss six times: held where it was). So the miss is carried on: each remesh
-    aims at the centre less what the remade centres have missed so far, which keeps that sum within
-    the sets' spacing and the body on its path over many remeshes."""
+    flow (nearest_body_sites). Re-made on the set nearest its centre each time, a body moving less
+    than half that between two remeshes would be put back on the same sites every time, held where
+    it was. So the miss is carried on: each remesh aims at the centre less what the remade centres
+    have missed so far, which keeps that sum within the sets' spacing and the body on its path."""
 
     SITES = Path("remesh_sites.npz")
 

@@ -307,8 +307,8 @@ def test_a_remade_body_lands_on_the_sites_whose_centre_of_mass_is_nearest_its_ow
     misses = []
     for _ in range(40):
         centre = SHAPE + [rng.uniform(0, 3 * BOX_X), rng.uniform(-DX, DX), rng.uniform(-DX, DX)]
-        _, _, _, com, miss = nearest_body_sites(SITES, centre, np.zeros(3), SHAPE, lattice_offset, RADIUS, BOX_X, DX)
-        assert miss == pytest.approx(com - centre, abs=1e-12)
+        _, inside, _, com, _ = nearest_body_sites(SITES, centre, np.zeros(3), SHAPE, lattice_offset, RADIUS, BOX_X, DX)
+        assert abs(inside.sum() - start.sum()) <= 0.1 * start.sum()        # the sphere's sites, not a part of them
         misses.append(np.linalg.norm(com - centre))
     # corrected by the miss six times instead: 0.022 spacings median, 0.136 at most
     assert np.max(misses) < 0.06 * DX and np.median(misses) < 0.02 * DX
