@@ -33,6 +33,7 @@ from core.scene import AUTO, OPTIONAL, fraction, key, particle_extents, positive
 FOCUS_DECAYS = 10           # auto focus window: this many slowest decay times of the duct, or two orbits
 END_DECAYS = 200            # auto run.end_time: an upper bound; the focusing stop ends a run sooner
 PASSAGE = 0.05              # lift line check: the band around a position, in half-sides
+SPH_BODY = ("sph.spacing", "sph.smoothing_length", "sph.body_treatment", "sph.body_pairs")   # what an SPH line's body is
 ORBIT_SAMPLES = 100         # auto sample interval: this many samples per Jeffery period (or 10 per decay time)
 
 
@@ -189,11 +190,12 @@ class Migration(Duct, kind="migration"):
     def _lift_line_rules(self) -> list[str]:
         path = self["compare.lift_line"]
         try:
-            stored = json.loads(Path(path).read_text())["scene"]
+            written = json.loads(Path(path).read_text())
+            stored = written["scene"]
             values, kind = stored["values"], stored["kind"]
         except (ValueError, KeyError):
             return [f"compare.lift_line = {path!r}: not the summary.json of an xcheck run, allowed: a lift line's"]
-        if kind != "lift" or "curves" not in json.loads(Path(path).read_text()):
+        if kind != "lift" or "curves" not in written:
             return [f"compare.lift_line = {path!r}: holds flow.kind = {kind!r}, allowed: the summary.json of "
                     "`xcheck compare` on a lift scene"]
         line = values.get("lift.line", "z")
@@ -207,6 +209,13 @@ class Migration(Duct, kind="migration"):
             name = differ[0] if differ else "flow.body_force"
             return [f"compare.lift_line = {path!r}: its {name} differs from this scene's, allowed: a lift line "
                     "of the same duct, flow and particle"]
+        # the SPH body's make-up sets its hydrodynamic size: the lattice body of a lift scene's default is about
+        # 12% smaller than the calibrated one a migration's default builds (sph_case/body_offset.json)
+        body = [k for k in SPH_BODY if "sph" in written["curves"] and values.get(k) != self[k]]
+        if body:
+            return [f"compare.lift_line = {path!r}: its SPH body differs from this scene's ({body[0]} = "
+                    f"{values.get(body[0])!r} there, {self[body[0]]!r} here), allowed: a line run with --set "
+                    f"{body[0]}={self[body[0]]}"]
         return []
 
     def lift_line_velocity(self) -> dict | None:

@@ -275,11 +275,15 @@ def test_every_case_of_a_campaign_validates_with_a_cost(capsys, name):
                    for _, o in cases}) == [0.28, 0.36, 0.42, 0.55, 0.58, 0.77]     # the study's 2a / H
 
 
+# the SPH body migration scenes build (their flow kind's defaults), which a lift line must hold to be compared
+SAME_BODY = ["sph.body_treatment=calibrated", "sph.body_pairs=interacting"]
+
+
 def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velocity(tmp_path):
     """A lift line of the same duct and particle (its summary.json, here written by hand): a synthetic
     migration moving at exactly the predicted velocity crosses each position at ratio 1; a line of
-    another particle is refused."""
-    lift = load("lift_sphere.toml")
+    another particle, or of another SPH body (a lift scene's default lattice body), is refused."""
+    lift = load("lift_sphere.toml", *SAME_BODY)
     # a plateau of C_L past 0.1: the mean velocity over a passage is then the prediction at its centre
     summary = {"scene": lift.summary(), "curves": {"sph": {"position": [0.0, 0.1, 0.2, 0.3, 0.4],
                                                            "c_l": [0.0, 1.9, 1.9, 1.9, 1.9],
@@ -304,17 +308,22 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     assert [r["position"] for r in rows] == [0.2, 0.3, 0.4]     # 0.1's passage began before the release
     for r in rows:
         assert r["ratio"] == pytest.approx(1, abs=0.05)
-    other = load("lift_sphere.toml", "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
+    other = load("lift_sphere.toml", *SAME_BODY, "particle.semi_axes=[1.5e-6,1.5e-6,1.5e-6]")
     path.write_text(json.dumps(records.clean({"scene": other.summary(), "curves": summary["curves"]})))
     with pytest.raises(SceneError) as error:
         load("migration_sphere.toml", f"compare.lift_line='{path}'")
     assert error.value.lines[0].startswith("compare.lift_line") and "particle.semi_axes differs" in error.value.lines[0]
+    path.write_text(json.dumps(records.clean({"scene": load("lift_sphere.toml").summary(), "curves": summary["curves"]})))
+    with pytest.raises(SceneError) as error:
+        load("migration_sphere.toml", f"compare.lift_line='{path}'")
+    assert "sph.body_treatment = 'lattice' there, 'calibrated' here" in error.value.lines[0]
+    assert "--set sph.body_treatment=calibrated" in error.value.lines[0] and len(error.value.lines) == 1
 
 
 def test_judge_and_report_of_a_synthetic_migration(tmp_path):
     """What a run writes (table, ParaView path, figure, result) and what compare writes (report with
     the derived quantities and the lift line check), on a synthetic outward approach to 0.4."""
-    lift = load("lift_sphere.toml")
+    lift = load("lift_sphere.toml", *SAME_BODY)
     path = tmp_path / "lift.json"
     path.write_text(json.dumps(records.clean({"scene": lift.summary(), "curves": {"sph": {
         "position": [0.0, 0.2, 0.4], "c_l": [0.0, 1.9, 0.0], "error": [0.0, 0.1, 0.1]}}})))
