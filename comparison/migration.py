@@ -34,6 +34,17 @@ FOCUS_DECAYS = 10           # auto focus window: this many slowest decay times o
 END_DECAYS = 200            # auto run.end_time: an upper bound; the focusing stop ends a run sooner
 PASSAGE = 0.05              # lift line check: the band around a position, in half-sides
 SPH_BODY = ("sph.spacing", "sph.smoothing_length", "sph.body_treatment", "sph.body_pairs")   # what an SPH line's body is
+
+
+def _resolved(values: dict, name: str):
+    """A scene's value of an SPH_BODY key, sph.spacing's auto as the SPH path takes it (h / 3, sph_case/deck.py)."""
+    if name == "sph.spacing" and values.get(name) == AUTO:
+        return values["sph.smoothing_length"] / 3
+    return values.get(name)
+
+
+def _same_setting(a, b) -> bool:
+    return math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) and isinstance(b, float) else a == b
 ORBIT_SAMPLES = 100         # auto sample interval: this many samples per Jeffery period (or 10 per decay time)
 
 
@@ -71,8 +82,10 @@ class Migration(Duct, kind="migration"):
         "migration.checkpoint_interval": key("float", AUTO, "migration: simulated time between checkpoints of "
                                              "engines that write them [s] (auto: the focus window)", positive),
         "compare.lift_line": key("path", OPTIONAL, "migration: summary.json of a lift line of the same duct and "
-                                 "particle (`xcheck compare` of flow.kind = 'lift'): the report sets its C_L over the "
-                                 "wall-corrected Stokes drag against the migration's lateral velocity"),
+                                 "particle (`xcheck compare` of flow.kind = 'lift'), and where its first curve is "
+                                 "SPH's the same SPH body (sph.spacing, sph.smoothing_length, sph.body_treatment, "
+                                 "sph.body_pairs): the report sets its C_L over the wall-corrected Stokes drag "
+                                 "against the migration's lateral velocity"),
         "lift.force_tolerance": Lift.keys["lift.force_tolerance"],      # the mesh lift map's held solves
         "migration.particles": key("vectors", OPTIONAL, "migration campaign: particles as [length 2a, aspect ratio "
                                    "a/b] rows [m, -], one case per particle and release", _rows_of(2)),
@@ -210,12 +223,15 @@ class Migration(Duct, kind="migration"):
             return [f"compare.lift_line = {path!r}: its {name} differs from this scene's, allowed: a lift line "
                     "of the same duct, flow and particle"]
         # the SPH body's make-up sets its hydrodynamic size: the lattice body of a lift scene's default is about
-        # 12% smaller than the calibrated one a migration's default builds (sph_case/body_offset.json)
-        body = [k for k in SPH_BODY if "sph" in written["curves"] and values.get(k) != self[k]]
-        if body:
-            return [f"compare.lift_line = {path!r}: its SPH body differs from this scene's ({body[0]} = "
-                    f"{values.get(body[0])!r} there, {self[body[0]]!r} here), allowed: a line run with --set "
-                    f"{body[0]}={self[body[0]]}"]
+        # 12% smaller than the calibrated one a migration's default builds (sph_case/body_offset.json). Only the
+        # curve the check uses (the first) is held to it; a line's treatment (filter, shift, remesh) may differ
+        if next(iter(written["curves"]), None) == "sph":
+            body = [k for k in SPH_BODY if not _same_setting(_resolved(values, k), _resolved(self.values, k))]
+            if body:
+                there = "; ".join(f"{k} = {values.get(k, 'absent')!r} there, {self[k]!r} here" for k in body)
+                sets = " ".join(f"--set {k}={_resolved(self.values, k)}" for k in body)
+                return [f"compare.lift_line = {path!r}: its SPH body differs from this scene's ({there}), allowed: a "
+                        f"line run with {sets}"]
         return []
 
     def lift_line_velocity(self) -> dict | None:

@@ -313,11 +313,22 @@ def test_the_lift_line_check_sets_held_lift_over_drag_against_the_migration_velo
     with pytest.raises(SceneError) as error:
         load("migration_sphere.toml", f"compare.lift_line='{path}'")
     assert error.value.lines[0].startswith("compare.lift_line") and "particle.semi_axes differs" in error.value.lines[0]
-    path.write_text(json.dumps(records.clean({"scene": load("lift_sphere.toml").summary(), "curves": summary["curves"]})))
+    # the lift scene's default body: both keys named at once, with the --set that makes the line again
+    lattice = load("lift_sphere.toml").summary()
+    path.write_text(json.dumps(records.clean({"scene": lattice, "curves": summary["curves"]})))
     with pytest.raises(SceneError) as error:
         load("migration_sphere.toml", f"compare.lift_line='{path}'")
-    assert "sph.body_treatment = 'lattice' there, 'calibrated' here" in error.value.lines[0]
-    assert "--set sph.body_treatment=calibrated" in error.value.lines[0] and len(error.value.lines) == 1
+    assert len(error.value.lines) == 1 and "sph.body_treatment = 'lattice' there, 'calibrated' here" in error.value.lines[0]
+    assert error.value.lines[0].endswith("--set sph.body_treatment=calibrated --set sph.body_pairs=interacting")
+    # a line whose first curve, the one the check uses, is the mesh's: its SPH body does not matter
+    mesh_first = {"foam": summary["curves"]["sph"], "sph": summary["curves"]["sph"]}
+    path.write_text(json.dumps(records.clean({"scene": lattice, "curves": mesh_first})))
+    assert load("migration_sphere.toml", f"compare.lift_line='{path}'").lift_line_velocity()["method"] == "foam"
+    # sph.spacing auto is h / 3: the same body as the migration's explicit 0.5 um at h = 1.5 um
+    auto = load("lift_sphere.toml", *SAME_BODY).summary()
+    auto["values"]["sph.spacing"] = "auto"          # as a scene without the key writes it
+    path.write_text(json.dumps(records.clean({"scene": auto, "curves": summary["curves"]})))
+    load("migration_sphere.toml", f"compare.lift_line='{path}'")
 
 
 def test_judge_and_report_of_a_synthetic_migration(tmp_path):
