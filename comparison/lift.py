@@ -309,7 +309,8 @@ class Lift(Duct, kind="lift"):
                 '<p><img src="lift.png" alt="lift coefficient along the line"></p>'
                 f"<h2>Equilibria</h2><table>{''.join(eq_rows)}</table><table>{''.join(cmp_rows)}</table>"
                 "<p>Uncertainty: SPH, the standard error of the time average (block averages); mesh, the change "
-                "from a mesh with 3/4 of the background cells. An equilibrium's uncertainty follows from those of "
+                "from a mesh with 3/4 of the background cells, a lower bound within a diameter of a wall, where "
+                "the lift converges slowly (docs/lift.md). An equilibrium's uncertainty follows from those of "
                 "the two positions around its crossing. Drift (SPH): how far the running mean of C_L, from two decay "
                 "times of averaging on, strays from its final value, in standard errors: a lift that holds stays "
                 "within a few, one that falls during the run strays by many (docs/lift.md).</p>"

@@ -126,13 +126,16 @@ def drag_cell(cutoff: float, dx: float, radius: float) -> int:
 
 
 def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_ranks: int = 1, say=print,
-                    density: float = 1000.0, viscosity: float = 1e-3):
+                    density: float = 1000.0, viscosity: float = 1e-3, density_filter: str = "none",
+                    filter_every: int = 20):
     """A held sphere of lattice particles (sites within `radius` of the cube's centre) in a periodic
     cube, fluid driven by a body force until the superficial velocity is steady; (RunRecord, result).
 
     The cube is one cell of a simple cubic array, so the exact drag is known (core.analytic); the
     result is the radius of the array whose drag matches, next to the nominal and lattice radii.
-    The deck's viscosity is calibrated as the scenes' is (Morris' effective viscosity = nominal)."""
+    The deck's viscosity is calibrated as the scenes' is (Morris' effective viscosity = nominal).
+    `density_filter` (an sph.density_filter choice, every `filter_every` steps) shows what a filter
+    does to the body's effective size; the shipped calibration is unfiltered."""
     um, nu = units.LENGTH, viscosity / density
     n = drag_cell(cutoff, dx, radius)
     cell = n * dx
@@ -154,7 +157,10 @@ def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_r
               "particle_mass": mass * units.KG, "rho0": density * units.DENSITY, "c0": c0 * units.VELOCITY,
               "mu": mu_deck * units.VISCOSITY, "h": cutoff * um, "skin": NEIGHBOUR_SKIN * cutoff * um,
               "g": g * units.ACCELERATION, "dt": step * units.TIME, "max_spread": BLOWUP_DENSITY_SPREAD,
-              "check_every": check, "progress_every": check // 10, "max_chunks": DRAG_MAX_DECAYS, "stop_file": STOP_FILE}
+              "check_every": check, "progress_every": check // 10, "max_chunks": DRAG_MAX_DECAYS, "stop_file": STOP_FILE,
+              "regularise": "no" if density_filter == "none" else "yes", "density_filter": density_filter,
+              "filter_every": filter_every, "particle_shift": "none", "shift_coefficient": 0.0,
+              "ax": dx * um, "ay": dx * um, "az": dx * um, "remesh_chunks": 0}
     deck = run_dir / "in.drag.lmp"
     deck.write_text(f"# sphere drag calibration: h = {cutoff * um:g} um, dx = {dx * um:.4g} um, "
                     f"radius {radius * um:g} um, written by xcheck (units micro)\n"

@@ -90,10 +90,11 @@ class Sph(Engine, method="sph"):
                               choices=("interacting", "excluded")),
         "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
                                   "shepard: each fluid particle's density replaced by its Shepard kernel average "
-                                  "every sph.filter_every steps (sph_case/regularise.py); shepard_all: the wall and "
-                                  "body particles' too; summation: each fluid particle's density set to its kernel "
-                                  "sum (a gap in the particles' arrangement lowers it)",
-                                  choices=("none", "shepard", "shepard_all", "summation")),
+                                  "every sph.filter_every steps (sph_case/regularise.py); shepard_walls: the wall "
+                                  "particles' too (the body's left to keep its calibrated size); shepard_all: the "
+                                  "wall and body particles' too; summation: each fluid particle's density set to its "
+                                  "kernel sum (a gap in the particles' arrangement lowers it)",
+                                  choices=("none", "shepard", "shepard_walls", "shepard_all", "summation")),
         "sph.particle_shift": key("str", "none", "none: fluid particles move with their velocity only; fickian: each "
                                   "also moved down the gradient of the kernel concentration every sph.filter_every "
                                   "steps (sph_case/regularise.py)", choices=("none", "fickian")),

@@ -5,10 +5,12 @@ re-initialisation (Shepard or kernel summation) and a Fickian particle shift, fr
 The stock SPH package integrates each particle's density by the continuity equation and moves each
 particle with its velocity; nothing pulls either back to order. Two corrections, each optional:
 
-- sph.density_filter = shepard (shepard_all): each fluid particle's density (each particle's) is
-  replaced by its Shepard kernel average over all neighbours within h (fluid, wall and body alike),
-  rho_i <- sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij, which keeps a uniform density exactly and
-  removes the particle-scale noise (Colagrossi & Landrini 2003);
+- sph.density_filter = shepard (shepard_walls, shepard_all): each fluid particle's density (each fluid
+  and wall particle's; each particle's) is replaced by its Shepard kernel average over all neighbours
+  within h (fluid, wall and body alike), rho_i <- sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij, which keeps
+  a uniform density exactly and removes the particle-scale noise (Colagrossi & Landrini 2003). The
+  walls' densities left alone drift a long run's flow (docs/stability.md); the body's reset shrinks
+  its effective size (`xcheck calibrate-bodies --density-filter`, docs/lift.md);
 - sph.density_filter = summation: each fluid particle's density is set to its kernel sum over all
   neighbours, rho_i <- rho0 sum_j W_ij / sum_lattice W (the perfect lattice's sum, so a lattice keeps
   rho0 exactly). Unlike Shepard's average, which only smooths the densities the particles carry, it
@@ -49,7 +51,7 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse import coo_matrix
 
-from sph_case.kernels import FLUID_TYPE, kernel_sums, lattice_sum, pairs_within, shepard, summation
+from sph_case.kernels import BODY_TYPE, FLUID_TYPE, WALL_TYPE, kernel_sums, lattice_sum, pairs_within, shepard, summation
 from sph_case.remesh import Remesher
 
 FIX_ID = "regularise"
@@ -61,6 +63,8 @@ LUCY_GRADIENT = 315 / (4 * np.pi)   # 3-D Lucy kernel: grad_i W_ij = -LUCY_GRADI
 # docs/stability.md). The disorder a body leaves is larger and is evened out as before.
 SHIFT_DEADBAND = 0.01
 SHIFT_CAP = 0.1                     # the largest shift per call, in lattice spacings
+# the particles whose densities a filter resets (the shift moves the fluid among them); other filters: the fluid
+FILTERED_TYPES = {"shepard_walls": (FLUID_TYPE, WALL_TYPE), "shepard_all": (FLUID_TYPE, WALL_TYPE, BODY_TYPE)}
 
 
 def shift(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, mass: float, coefficient: float,
@@ -115,9 +119,11 @@ class Regulariser:
         spacings = [number("ax"), number("ay"), number("az")]
         self.cap = SHIFT_CAP * min(spacings)
         self.rho0, self.reference = number("rho0"), lattice_sum(spacings, self.h)
-        self.walls = [(2, number("fluid_zlo"), number("fluid_zhi"))]
-        if lmp.extract_variable("y_boundary") == "f":
-            self.walls.append((1, number("fluid_ylo"), number("fluid_yhi")))
+        self.walls = []                 # the planes bounding the fluid, for the shift (a deck without walls has none)
+        if self.shift:
+            self.walls.append((2, number("fluid_zlo"), number("fluid_zhi")))
+            if lmp.extract_variable("y_boundary") == "f":
+                self.walls.append((1, number("fluid_ylo"), number("fluid_yhi")))
 
     def __call__(self, caller, step, nlocal, tag, x, f):
         # a run's set-up repeats the previous run's last step; a deck that only remeshes has nothing to do here
@@ -129,8 +135,7 @@ class Regulariser:
             positions = self.lmp.numpy.extract_atom("x", nelem=nall, dim=3)
             rho = self.lmp.numpy.extract_atom("rho", nelem=nall)
             types = self.lmp.numpy.extract_atom("type", nelem=nall)
-            fluid = np.flatnonzero(types[:nlocal] == FLUID_TYPE)
-            targets = np.arange(nlocal) if self.density == "shepard_all" else fluid
+            targets = np.flatnonzero(np.isin(types[:nlocal], FILTERED_TYPES.get(self.density, (FLUID_TYPE,))))
             pairs = pairs_within(positions, targets, self.h)
             if self.shift:      # from the densities before the filter: the volumes the pair forces saw
                 moves = shift(positions, rho, targets, self.h, self.mass, self.coefficient, self.cap, pairs, self.walls)

@@ -104,6 +104,24 @@ def test_body_calibration_reproduces_the_stored_table(tmp_path):
     assert offset == pytest.approx(walls.body_offset(h, h / 3, radius), abs=0.01 * h)
 
 
+def test_a_density_filter_that_leaves_the_body_alone_keeps_its_calibration_and_resetting_it_shrinks_it(tmp_path):
+    """The calibration's a = h sphere (h/dx = 3, about 4 s each) unfiltered, under `shepard_walls` (in the
+    cube, which has no walls, the fluid's densities only: measured -0.16% on 2 ranks) and under
+    `shepard_all` (the body's too: -1.6%): only a filter that leaves the body alone keeps the table."""
+    h = studies.BODY_CALIBRATION_H
+    radius = {}
+    for density_filter in ("none", "shepard_walls", "shepard_all"):
+        (tmp_path / density_filter).mkdir()
+        record, result = bodies.run_sphere_drag(tmp_path / density_filter, h, h / 3, h, say=lambda _: None,
+                                                density_filter=density_filter)
+        assert record.status == "ok", record.message
+        radius[density_filter] = result["effective_radius_m"]
+    deck_text = (tmp_path / "shepard_walls/in.drag.lmp").read_text()
+    assert deck_text.count("variable        density_filter index shepard_walls\n") == 1
+    assert radius["shepard_walls"] == pytest.approx(radius["none"], rel=0.005)
+    assert radius["shepard_all"] < 0.99 * radius["none"]
+
+
 def test_throughput_probe_counts_the_skin(duct, tmp_path):
     """A neighbour skin of 0.25 h lists pairs out to 1.25 h, so about (1/1.25)^3 = 51% of them are
     inside the kernel."""
@@ -449,13 +467,15 @@ def test_foam_lift_map_carries_the_sphere_outward_to_the_map_equilibrium(tmp_pat
 
 def test_foam_lift_map_of_a_tumbling_prolate_turns_it_at_jefferys_rate_and_keeps_the_mirror_symmetry(tmp_path):
     """A lambda = 2 prolate released along the flow on the z line tumbles: each map point held at four
-    orientations over a half turn on the lift test's coarse mesh (only: foam.map_meshes = 1). On the centre, where the shear
+    orientations over a half turn on the lift test's coarse mesh (only: foam.map_meshes = 1), in a box 12 um
+    long (this test took 223 s; the scene's 16 um, 246 s by hand the same day). On the centre, where the shear
     vanishes, the lift and the rate are small against those off it, and the mirror the interpolation
     relies on holds (the tilted orientations' rates opposite); off it the rate across the flow is about lambda^2 x the
     rate along it (Jeffery), U_p is within 6% of the undisturbed velocity, slowest across the flow;
     the integrated orbit tumbles with a period within 10% of Jeffery's at the local shear."""
     scene = load("migration_sphere.toml", *LIFT_MESH, "particle.semi_axes=[2.4e-6, 1.2e-6, 1.2e-6]",
-                 "foam.map_positions=[0.0, 0.2, 0.4]", "foam.orbit_orientations=4", "foam.map_meshes=1",
+                 "channel.length=12e-6", "particle.center=[6e-6, 12e-6, 6.9e-6]", "foam.map_positions=[0.0, 0.2, 0.4]",
+                 "foam.orbit_orientations=4", "foam.map_meshes=1",
                  "compare.methods=['foam']")
     record, result = run_method(scene, "foam", tmp_path, 2)
     assert record.status == "ok", record.message
@@ -467,7 +487,7 @@ def test_foam_lift_map_of_a_tumbling_prolate_turns_it_at_jefferys_rate_and_keeps
     assert abs(rate[0, 1] + rate[0, 3]) < 0.01 * abs(rate[1, 0]) and np.abs(rate[0]).max() < 0.1 * abs(rate[1, 0])
     assert rate[1:, 2] / rate[1:, 0] == pytest.approx([4, 4], rel=0.15)
     for r in rows:
-        expected = scene.undisturbed([8e-6, float(r["y_m"]), float(r["z_m"])])[0]
+        expected = scene.undisturbed([6e-6, float(r["y_m"]), float(r["z_m"])])[0]
         assert float(r["u_p_m_s"]) == pytest.approx(expected, rel=0.06)
     u_p = np.array([float(r["u_p_m_s"]) for r in rows]).reshape(3, 4)
     assert np.all(u_p[:, 2] < u_p[:, 0])

@@ -1,5 +1,6 @@
 """The parsers and classifiers of engine output, on short excerpts of real logs (tests/logs/),
 and the process runner on ordinary commands: no engine needed."""
+import json
 import sys
 import time
 
@@ -154,3 +155,31 @@ def test_body_offset_is_read_inside_the_calibrated_range_only():
     assert inside is not None and -0.25 * h < inside < -0.1 * h
     assert walls.body_offset(h, h / 3, 0.2e-6) == walls.body_offset(h, h / 3, 1.5e-6)   # held below 0.75 h
     assert walls.body_offset(h, h / 2, 1.5e-6) is None          # h/dx = 2: not calibrated
+
+
+def test_a_filtered_body_calibration_writes_its_own_table_beside_the_shipped_one(tmp_path, monkeypatch):
+    """`xcheck calibrate-bodies --density-filter F`: each point against the shipped (unfiltered) table's,
+    a point that did not settle kept with its status, the shipped table left as it was."""
+    from sph_case import bodies, walls
+    from xcheck import studies
+    shipped_text = walls.BODY_TABLE.read_text()
+    shipped = {(p["h_over_dx"], p["radius_over_h"]): p for p in json.loads(shipped_text)["points"]}
+
+    def drag(folder, h, dx, radius, np_ranks, say, density_filter):
+        assert density_filter == "shepard"
+        point = shipped[(round(h / dx, 6), round(radius / h, 6))]
+        if radius == studies.BODY_SIZES[0] * h:
+            return RunRecord(method="sph", status="failed", message="did not settle"), None
+        result = {k: point[k] for k in ("radius_m", "lattice_radius_m", "drag_balance")}
+        result["effective_radius_m"] = 0.99 * point["effective_radius_m"]
+        record = RunRecord(method="sph", wall_time_s=1.0, counts={"atoms": 1, "body_atoms": 1}, diagnostics={"steps": 1})
+        return record, result
+    monkeypatch.setattr(bodies, "run_sphere_drag", drag)
+    table = studies.calibrate_bodies(tmp_path, density_filter="shepard")
+    assert walls.BODY_TABLE.read_text() == shipped_text
+    stored = json.loads((tmp_path / "body_offset.shepard.json").read_text())
+    assert stored == table and stored["density_filter"] == "shepard" and "--density-filter shepard" in stored["command"]
+    failed = [p for p in stored["points"] if p.get("status")]
+    assert len(failed) == len(studies.BODY_RATIOS) and failed[0]["message"] == "did not settle"
+    changes = [p["effective_radius_change"] for p in stored["points"] if not p.get("status")]
+    assert changes == pytest.approx([-0.01] * len(changes))

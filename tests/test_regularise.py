@@ -142,7 +142,7 @@ def test_the_deck_is_split_at_its_first_run_and_a_regularised_deck_runs_under_th
     assert "-in" in sph.deck_command(deck, 1) and "sph_case.regularise" not in sph.deck_command(deck, 1)
 
 
-@pytest.mark.parametrize("deck", ["channel", "couette", "lift", "migration"])
+@pytest.mark.parametrize("deck", ["channel", "couette", "lift", "migration", "sphere_drag"])
 def test_every_shipped_deck_splits_with_its_jumps_inside_each_part(deck):
     from sph_case import regularise
     head, rest = split_deck((Path(regularise.__file__).parent / f"{deck}.lmp").read_text())
@@ -155,7 +155,8 @@ def test_a_jump_across_the_first_run_is_refused():
 
 
 @pytest.mark.parametrize("density, shifted, driver", [("none", "none", False), ("shepard", "none", True),
-                                                      ("shepard_all", "none", True), ("none", "fickian", True)])
+                                                      ("shepard_walls", "none", True), ("shepard_all", "none", True),
+                                                      ("none", "fickian", True)])
 def test_the_scene_s_corrections_choose_the_driver(tmp_path, density, shifted, driver):
     from sph_case import lift
     from tests.conftest import load

@@ -4,8 +4,8 @@
     xcheck compare SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR] [--resume]
     xcheck bench SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
     xcheck stability SCENE.toml [--set KEY=VALUE]... [--np N] [--out DIR]
-    xcheck calibrate-walls [--np N] [--out DIR]
-    xcheck calibrate-bodies [--np N] [--out DIR]
+    xcheck calibrate-walls [--np N] [--out DIR] [--density-filter F]
+    xcheck calibrate-bodies [--np N] [--out DIR] [--density-filter F]
     xcheck throughput SCENE.toml... [--ranks 1 2] [--steps N] [--out DIR]
     xcheck schema
 
@@ -95,12 +95,12 @@ def cmd_stability(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    studies.calibrate_walls(records.new_run_dir(args.out, RESULTS, "wall-calibration"), args.np)
+    studies.calibrate_walls(records.new_run_dir(args.out, RESULTS, "wall-calibration"), args.np, args.density_filter)
     return 0
 
 
 def cmd_calibrate_bodies(args) -> int:
-    studies.calibrate_bodies(records.new_run_dir(args.out, RESULTS, "body-calibration"), args.np)
+    studies.calibrate_bodies(records.new_run_dir(args.out, RESULTS, "body-calibration"), args.np, args.density_filter)
     return 0
 
 
@@ -144,15 +144,18 @@ def parser() -> argparse.ArgumentParser:
     scene_command("bench", cmd_bench, "error versus wall time at several resolutions of each method")
     scene_command("stability", cmd_stability, "stability sweep of each method that has one (SPH: time step and "
                   "sound speed; overset: the six-DoF coupling)")
-    cal = sub.add_parser("calibrate-walls", help="measure the SPH wall offset (writes sph_case/wall_offset.json)")
-    cal.add_argument("--np", type=int, default=1)
-    cal.add_argument("--out")
-    cal.set_defaults(func=cmd_calibrate)
-    bodies = sub.add_parser("calibrate-bodies", help="measure the SPH body's effective size (Stokes drag of a "
-                            "held sphere in a periodic cube; writes sph_case/body_offset.json)")
-    bodies.add_argument("--np", type=int, default=1)
-    bodies.add_argument("--out")
-    bodies.set_defaults(func=cmd_calibrate_bodies)
+    filters = scenes.SCHEMA["sph.density_filter"].options
+    for name, func, help_text in (
+            ("calibrate-walls", cmd_calibrate, "measure the SPH wall offset (writes sph_case/wall_offset.json)"),
+            ("calibrate-bodies", cmd_calibrate_bodies, "measure the SPH body's effective size (Stokes drag of a "
+             "held sphere in a periodic cube; writes sph_case/body_offset.json)")):
+        cal = sub.add_parser(name, help=help_text)
+        cal.add_argument("--np", type=int, default=1)
+        cal.add_argument("--out")
+        cal.add_argument("--density-filter", choices=filters, default="none",
+                         help="measure under this sph.density_filter: the table goes to OUT only, each point "
+                              "next to the shipped (unfiltered) one's")
+        cal.set_defaults(func=func)
     speed = sub.add_parser("throughput", help="SPH atom-steps per second of each scene on 1 and 2 ranks, and "
                            "the fraction of listed pairs inside the kernel")
     speed.add_argument("scenes", nargs="+")

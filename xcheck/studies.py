@@ -241,17 +241,18 @@ GAP_IN_H = 5.0                          # plate gap in kernel cutoffs
 CENTRE_VELOCITY = 1.0                   # m/s of the calibration flow
 
 
-def calibration_scene(h: float, h_over_dx: float):
-    """Plates 5 h apart as a duct of aspect 100 (its series is plane Poiseuille there), stock walls."""
+def calibration_scene(h: float, h_over_dx: float, density_filter: str = "none"):
+    """Plates 5 h apart as a duct of aspect 100 (its series is plane Poiseuille there), stock walls;
+    `density_filter` shows what a filter does to the walls (the shipped calibration is unfiltered)."""
     from core.scene import build
 
     gap, nu = GAP_IN_H * h, 1e-6
     return build({
         "channel.width": 100 * gap, "channel.height": gap, "channel.length": 3 * h,
         "flow.body_force": 8 * nu * CENTRE_VELOCITY / gap**2,
-        "sph.smoothing_length": h, "sph.spacing": h / h_over_dx,
+        "sph.smoothing_length": h, "sph.spacing": h / h_over_dx, "sph.density_filter": density_filter,
         "sph.wall_treatment": "none", "sph.viscosity_treatment": "none", "run.steady_tolerance": 2e-4,
-    }, f"plates-h{h * 1e6:g}-r{h_over_dx:g}")
+    }, f"plates-h{h * 1e6:g}-r{h_over_dx:g}" + ("" if density_filter == "none" else f"-{density_filter}"))
 
 
 def fit_offset(scene, samples) -> dict:
@@ -261,14 +262,17 @@ def fit_offset(scene, samples) -> dict:
     return {**fit, "offset_over_h": fit["offset_m"] / scene["sph.smoothing_length"]}
 
 
-def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
-    """Run the plate calibration at every ratio (and the h-scaling check); store the table."""
+def calibrate_walls(run_dir: Path, np_ranks: int = 1, density_filter: str = "none") -> dict:
+    """Run the plate calibration at every ratio (and the h-scaling check); store the table. Under a
+    density filter, the table goes to run_dir only, each point next to the shipped table's."""
     from sph_case import field, walls
 
     start = time.perf_counter()
+    shipped = None if density_filter == "none" else {
+        (p["h_m"], p["h_over_dx"]): p for p in json.loads(walls.TABLE.read_text())["points"]}
     points = []
     for h, ratio in [(CALIBRATION_H, r) for r in CALIBRATION_RATIOS] + [(SCALING_CHECK_H, 3.0)]:
-        scene = calibration_scene(h, ratio)
+        scene = calibration_scene(h, ratio, density_filter)
         folder = run_dir / scene.name
         folder.mkdir(parents=True)
         record, samples = field.run(scene, folder, np_ranks, say=say, plates=True)
@@ -278,17 +282,37 @@ def calibrate_walls(run_dir: Path, np_ranks: int = 1) -> dict:
         points.append({"h_m": h, "dx_over_h": 1 / ratio, "h_over_dx": ratio, **fit,
                        "wall_time_s": record.wall_time_s, "atoms": record.counts["atoms"],
                        "steps": record.diagnostics["steps"]})
+        against = ""
+        if shipped is not None:
+            base = shipped[(h, ratio)]
+            points[-1]["offset_change_over_h"] = fit["offset_over_h"] - base["offset_over_h"]
+            points[-1]["viscosity_ratio_change"] = fit["viscosity_ratio"] / base["viscosity_ratio"] - 1
+            against = (f" (unfiltered: {points[-1]['offset_change_over_h']:+.4f} h, "
+                       f"{points[-1]['viscosity_ratio_change']:+.3%})")
         say(f"calibration h = {h * 1e6:g} um, h/dx = {ratio:g}: offset {fit['offset_m'] * 1e6:.4f} um "
-            f"= {fit['offset_over_h']:.4f} h, viscosity ratio {fit['viscosity_ratio']:.4f}")
+            f"= {fit['offset_over_h']:.4f} h, viscosity ratio {fit['viscosity_ratio']:.4f}{against}")
     table = {"what": "effective no-slip plane of stock LAMMPS fixed-particle walls, outside the "
                      "mid-plane between fluid and wall layers (plane Poiseuille, parabola fit)",
              "command": "make calibrate  (xcheck calibrate-walls)",
              "date": time.strftime("%Y-%m-%d"), "gap_in_h": GAP_IN_H,
              "centre_velocity_m_s": CENTRE_VELOCITY, "points": points}
-    walls.write_table(table, copy_to=run_dir / "wall_offset.json")
-    records.write_summary(run_dir, {"command": "calibrate-walls", "status": "ok", "table": table,
+    return _store_calibration(run_dir, "calibrate-walls", table, walls.TABLE, density_filter, start)
+
+
+def _store_calibration(run_dir: Path, command: str, table: dict, shipped: Path, density_filter: str,
+                       start: float) -> dict:
+    """The shipped table (unfiltered), or under a density filter a table in run_dir only."""
+    from sph_case import walls
+
+    if density_filter == "none":
+        walls.write_table(table, copy_to=run_dir / shipped.name, path=shipped)
+    else:
+        table.update(density_filter=density_filter, command=f"xcheck {command} --density-filter {density_filter}")
+        shipped = run_dir / f"{shipped.stem}.{density_filter}.json"
+        walls.write_table(table, path=shipped)
+    records.write_summary(run_dir, {"command": command, "status": "ok", "table": table,
                                     "wall_time_s": time.perf_counter() - start})
-    say(f"calibration table: {walls.TABLE}")
+    say(f"calibration table: {shipped}")
     return table
 
 
@@ -298,39 +322,50 @@ BODY_RATIOS = (3.0, 4.0)                            # h/dx (at 2 a small body le
 BODY_SIZES = (0.75, 1.0, 1.5, 2.0)    # radius / h (a 0.5 h sphere of 8 particles never settles)
 
 
-def calibrate_bodies(run_dir: Path, np_ranks: int = 1) -> dict:
-    """Effective radius of lattice spheres at every h/dx and radius/h; store the table."""
+def calibrate_bodies(run_dir: Path, np_ranks: int = 1, density_filter: str = "none") -> dict:
+    """Effective radius of lattice spheres at every h/dx and radius/h; store the table. Under a
+    density filter, the table goes to run_dir only, each point next to the shipped table's (a point
+    whose drag does not settle is kept with its status)."""
     from sph_case import bodies, walls
 
     start = time.perf_counter()
+    shipped = None if density_filter == "none" else {
+        (p["h_over_dx"], p["radius_over_h"]): p for p in json.loads(walls.BODY_TABLE.read_text())["points"]}
     points = []
     for ratio in BODY_RATIOS:
         for size in BODY_SIZES:
             h, radius = BODY_CALIBRATION_H, size * BODY_CALIBRATION_H
             folder = run_dir / f"sphere-r{ratio:g}-a{size:g}h"
             folder.mkdir(parents=True)
-            record, result = bodies.run_sphere_drag(folder, h, h / ratio, radius, np_ranks, say=lambda s: None)
+            record, result = bodies.run_sphere_drag(folder, h, h / ratio, radius, np_ranks, say=lambda s: None,
+                                                    density_filter=density_filter)
             records.write_summary(folder, {"command": "calibrate-bodies", "status": record.status,
                                            "record": record.to_dict(), "result": result})
             if record.status != "ok":
-                raise walls.CalibrationError(f"body calibration {folder.name} {record.status}: {record.message}")
+                if shipped is None:
+                    raise walls.CalibrationError(f"body calibration {folder.name} {record.status}: {record.message}")
+                points.append({"h_over_dx": ratio, "radius_over_h": size, "status": record.status,
+                               "message": record.message})
+                say(f"body calibration h/dx = {ratio:g}, a = {size:g} h: {record.status}: {record.message}")
+                continue
             offset = result["effective_radius_m"] - radius
             points.append({"h_over_dx": ratio, "radius_over_h": size, "offset_over_h": offset / h,
                            "lattice_offset_over_h": (result["effective_radius_m"] - result["lattice_radius_m"]) / h,
                            **result, "wall_time_s": record.wall_time_s, "atoms": record.counts["atoms"],
                            "body_atoms": record.counts["body_atoms"], "steps": record.diagnostics["steps"]})
+            against = ""
+            if shipped is not None:
+                change = result["effective_radius_m"] / shipped[(ratio, size)]["effective_radius_m"] - 1
+                points[-1]["effective_radius_change"] = change
+                against = f", {change:+.2%} against unfiltered"
             say(f"body calibration h/dx = {ratio:g}, a = {size:g} h: effective radius "
                 f"{result['effective_radius_m'] / radius:.4f} a (offset {offset / h:+.4f} h; lattice "
                 f"{result['lattice_radius_m'] / radius:.4f} a, offset from it "
-                f"{points[-1]['lattice_offset_over_h']:+.4f} h), drag balance {result['drag_balance']:.4f}, "
+                f"{points[-1]['lattice_offset_over_h']:+.4f} h{against}), drag balance {result['drag_balance']:.4f}, "
                 f"{record.wall_time_s:.1f} s")
     table = {"what": "effective radius of a held sphere of lattice particles (sites within the nominal "
                      "radius): the radius of the simple cubic array of spheres with the same Stokes drag "
                      "(Sangani & Acrivos 1982), cell side max(4 a, 3 h)",
              "command": "make calibrate  (xcheck calibrate-bodies)", "date": time.strftime("%Y-%m-%d"),
              "h_m": BODY_CALIBRATION_H, "points": points}
-    walls.write_table(table, copy_to=run_dir / "body_offset.json", path=walls.BODY_TABLE)
-    records.write_summary(run_dir, {"command": "calibrate-bodies", "status": "ok", "table": table,
-                                    "wall_time_s": time.perf_counter() - start})
-    say(f"body calibration table: {walls.BODY_TABLE}")
-    return table
+    return _store_calibration(run_dir, "calibrate-bodies", table, walls.BODY_TABLE, density_filter, start)
