@@ -40,7 +40,7 @@ demo: setup
 	$(BIN)/xcheck compare scenes/duct.toml --np $(NP)
 
 test: setup
-	$(BIN)/python -m pytest -ra --durations=10
+	$(BIN)/python -m pytest -ra --durations=25
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -ra -m "not engine"

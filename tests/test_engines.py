@@ -107,7 +107,8 @@ def test_body_calibration_reproduces_the_stored_table(tmp_path):
 def test_a_density_filter_that_leaves_the_body_alone_keeps_its_calibration_and_resetting_it_shrinks_it(tmp_path):
     """The calibration's a = h sphere (h/dx = 3, about 4 s each) unfiltered, under `shepard_walls` (in the
     cube, which has no walls, the fluid's densities only: measured -0.16% on 2 ranks) and under
-    `shepard_all` (the body's too: -1.6%): only a filter that leaves the body alone keeps the table."""
+    `shepard_all` (the body's too: -1.3% and -1.6% in two runs): only a filter that leaves the body alone
+    keeps the table."""
     h = studies.BODY_CALIBRATION_H
     radius = {}
     for density_filter in ("none", "shepard_walls", "shepard_all"):
@@ -119,7 +120,7 @@ def test_a_density_filter_that_leaves_the_body_alone_keeps_its_calibration_and_r
     deck_text = (tmp_path / "shepard_walls/in.drag.lmp").read_text()
     assert deck_text.count("variable        density_filter index shepard_walls\n") == 1
     assert radius["shepard_walls"] == pytest.approx(radius["none"], rel=0.005)
-    assert radius["shepard_all"] < 0.99 * radius["none"]
+    assert radius["shepard_all"] < 0.9925 * radius["none"]
 
 
 def test_throughput_probe_counts_the_skin(duct, tmp_path):

@@ -305,14 +305,15 @@ def _store_calibration(run_dir: Path, command: str, table: dict, shipped: Path, 
     from sph_case import walls
 
     if density_filter == "none":
-        walls.write_table(table, copy_to=run_dir / shipped.name, path=shipped)
+        path = shipped
+        walls.write_table(table, copy_to=run_dir / shipped.name, path=path)
     else:
         table.update(density_filter=density_filter, command=f"xcheck {command} --density-filter {density_filter}")
-        shipped = run_dir / f"{shipped.stem}.{density_filter}.json"
-        walls.write_table(table, path=shipped)
+        path = run_dir / f"{shipped.stem}.{density_filter}.json"
+        walls.write_table(table, path=path)
     records.write_summary(run_dir, {"command": command, "status": "ok", "table": table,
                                     "wall_time_s": time.perf_counter() - start})
-    say(f"calibration table: {shipped}")
+    say(f"calibration table: {path}")
     return table
 
 
