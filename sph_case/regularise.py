@@ -10,7 +10,7 @@ particle with its velocity; nothing pulls either back to order. Two corrections,
   within h (fluid, wall and body alike), rho_i <- sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij, which keeps
   a uniform density exactly and removes the particle-scale noise (Colagrossi & Landrini 2003). The
   walls' densities left alone drift a long run's flow (docs/stability.md); the body's reset shrinks
-  its effective size (`xcheck calibrate-bodies --density-filter`, docs/lift.md);
+  its effective size (`xcheck calibrate-bodies --density-filter`, docs/couette.md);
 - sph.density_filter = summation: each fluid particle's density is set to its kernel sum over all
   neighbours, rho_i <- rho0 sum_j W_ij / sum_lattice W (the perfect lattice's sum, so a lattice keeps
   rho0 exactly). Unlike Shepard's average, which only smooths the densities the particles carry, it
