@@ -367,6 +367,20 @@ def test_foam_lift_on_a_sphere_vanishes_on_the_centre_and_turns_inward_near_the_
     assert d["u_p_m_s"] == pytest.approx(velocity, rel=0.02) and d["omega_rad_s"] == pytest.approx(spin[1], rel=0.05)
 
 
+def test_foam_lift_near_the_wall_is_inertial_the_same_coefficient_at_re_1_as_at_10(tmp_path):
+    """Stokes flow is reversible, so a sphere in a duct feels no lateral force as Re -> 0: the lift is
+    rho U^2 a^4 / H^2 times a C_L that hardly moves from Re = 10 to 1 (at 0.4: 2.779, 2.815 on these
+    8 cells; 1.568, 1.566 on 21). A viscous-order lateral error (an asymmetric mesh, a slip in the
+    particle's frame) of 0.1 in C_L at Re = 10 would be 1.0 at Re = 1: docs/lift.md, "The Stokes limit"."""
+    c_l = {}
+    for reynolds in (10.0, 1.0):
+        scene = load("lift_sphere.toml", *LIFT_MESH, "lift.positions=[0.4]", f"flow.reynolds={reynolds}")
+        record, result = run_method(scene, "foam", tmp_path / f"re{reynolds:g}")
+        assert record.status == "ok", record.message
+        c_l[reynolds] = result["c_l"]
+    assert c_l[10.0] > 0.5 and c_l[1.0] == pytest.approx(c_l[10.0], rel=0.05)
+
+
 def test_sph_lift_on_a_sphere_points_outward_between_the_centre_and_the_wall(tmp_path):
     """The held body's lateral force at 0.3 of the half-side, averaged with a block standard error:
     outward beyond three standard errors. (On the centre the mirror-symmetric lattice gives exactly
