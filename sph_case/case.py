@@ -21,7 +21,8 @@ from core.engine import Engine
 from core.record import Failed
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
 from sph_case import field, lift, migration, rotation, walls
-from sph_case.deck import NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, dt, dt_limit, h, layout, periodic_length, regularised, spacing
+from sph_case.deck import (NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, dt, dt_limit, h, layout, periodic_length, regularised,
+                           sound_speed, spacing)
 from sph_case.lammps import deck_command
 
 # atom-steps per second per core, for --plan: scenes/migration_sphere.toml (54 560 atoms) on 2 ranks of the
@@ -30,6 +31,10 @@ PLAN_THROUGHPUT = 0.25e6
 # the regularise driver's share of a corrected run: 25-27% of the free sphere's and prolate's wall time with the
 # migration scenes' filter every 20 steps (docs/migration.md); more frequent calls or the shift cost more
 REGULARISE_SHARE = 0.27
+# the largest density change the viscous pressure may cause, nu U_max / (c0^2 H/2) (Morris et al. 1997's delta):
+# at a low Re the scene's c0 = factor x U_max leaves the viscous stress, not the inertia, compressing the
+# fluid (the shipped scenes: 0.03-0.3%; the lift scene at Re = 1 with the factor 10: 1.3%)
+VISCOUS_COMPRESSION = 0.01
 OBSERVABLES = {"field": field, "rotation": rotation, "force": lift, "trajectory": migration}   # each writes its deck, runs it
 
 PROBE = """
@@ -157,6 +162,12 @@ class Sph(Engine, method="sph"):
             errors.append(f"sph.dt = {v['sph.dt']!r}: above the stability limit, allowed: <= {dt_limit(scene):.4g} s "
                           f"(min of 0.125 h/c0, {VISCOUS_ACOUSTIC:g} nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g)); "
                           "sph.stress_test = true allows it")
+        compression = scene.nu * scene.u_max / (sound_speed(scene) ** 2 * scene["channel.height"] / 2)
+        if compression > VISCOUS_COMPRESSION and not v["sph.stress_test"]:
+            least = math.sqrt(scene.nu / (scene.u_max * scene["channel.height"] / 2 * VISCOUS_COMPRESSION))
+            errors.append(f"sph.sound_speed_factor = {v['sph.sound_speed_factor']!r}: c0 = {sound_speed(scene):.3g} m/s lets "
+                          f"the viscous pressure change the density by {compression:.2%} (nu U_max / (c0^2 H/2), at this "
+                          f"Re), allowed: >= {math.ceil(least * 10) / 10:g} (Morris et al.'s 1%), or sph.stress_test = true")
         if periodic_length(scene) < 2 * h(scene) + 2 * SKIN_M:
             errors.append(f"sph.periodic_length = {periodic_length(scene)!r}: allowed: >= 2 h + 1 um "
                           "(kernel and neighbour skin)")
