@@ -72,8 +72,8 @@ def test_a_spheroid_is_not_remeshed_a_duct_and_a_sphere_are(name):
 
 def test_a_sound_speed_the_viscous_pressure_would_compress_is_refused_naming_the_factor():
     """At Re = 1 the lift scene's c0 = 10 U_max lets the viscous pressure change the density by 1.3%
-    (Morris et al.'s limit 1%): refused, with the least factor; 32 (the Stokes-limit runs of docs/lift.md)
-    passes, and so does the shipped scene."""
+    (Morris et al.'s limit 1%): refused, with the least factor; 32 (scenes/lift_stokes.toml's) passes, and
+    so does the shipped scene at Re = 10."""
     lift = ROOT / "scenes" / "lift_sphere.toml"
     with pytest.raises(scenes.SceneError) as caught:
         engine.check(xcheck.load(lift, ["flow.reynolds=1"]), ["sph"])
@@ -82,6 +82,7 @@ def test_a_sound_speed_the_viscous_pressure_would_compress_is_refused_naming_the
     for fine in (["flow.reynolds=1", "sph.sound_speed_factor=32"], [], ["flow.reynolds=1", "sph.stress_test=true"]):
         engine.check(xcheck.load(lift, fine), ["sph"])
     engine.check(xcheck.load(lift, ["flow.reynolds=1"]), ["foam"])          # only SPH judges it
+    engine.check(xcheck.load(ROOT / "scenes" / "lift_stokes.toml"), ["sph", "foam"])   # the shipped Stokes check
 
 
 def test_time_step_above_the_stability_limit():
