@@ -162,10 +162,11 @@ class Sph(Engine, method="sph"):
             errors.append(f"sph.dt = {v['sph.dt']!r}: above the stability limit, allowed: <= {dt_limit(scene):.4g} s "
                           f"(min of 0.125 h/c0, {VISCOUS_ACOUSTIC:g} nu/c0^2, 0.031 h^2/nu, 0.18 sqrt(h/g)); "
                           "sph.stress_test = true allows it")
-        compression = scene.nu * scene.u_max / (sound_speed(scene) ** 2 * scene["channel.height"] / 2)
+        c0 = sound_speed(scene)
+        compression = scene.nu * scene.u_max / (c0**2 * scene["channel.height"] / 2)
         if compression > VISCOUS_COMPRESSION and not v["sph.stress_test"]:
-            least = math.sqrt(scene.nu / (scene.u_max * scene["channel.height"] / 2 * VISCOUS_COMPRESSION))
-            errors.append(f"sph.sound_speed_factor = {v['sph.sound_speed_factor']!r}: c0 = {sound_speed(scene):.3g} m/s lets "
+            least = v["sph.sound_speed_factor"] * math.sqrt(compression / VISCOUS_COMPRESSION)   # compression ~ 1/c0^2
+            errors.append(f"sph.sound_speed_factor = {v['sph.sound_speed_factor']!r}: c0 = {c0:.3g} m/s lets "
                           f"the viscous pressure change the density by {compression:.2%} (nu U_max / (c0^2 H/2), at this "
                           f"Re), allowed: >= {math.ceil(least * 10) / 10:g} (Morris et al.'s 1%), or sph.stress_test = true")
         if periodic_length(scene) < 2 * h(scene) + 2 * SKIN_M:
