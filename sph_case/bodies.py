@@ -203,7 +203,7 @@ def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_r
         col = parsed.table()
         last = col["Step"] > col["Step"][-1] - check
         u = float(np.mean(col["c_momentum"][last])) * velocity_scale
-        drag = float(np.mean(col["c_drag"][last])) / units.FORCE
+        drag = float(np.mean(col["f_drag_mean"][last])) / units.FORCE
         effective = analytic.cubic_array_radius(density * g * cell**3, viscosity, u, cell)
         result = {"radius_m": radius, "effective_radius_m": effective,
                   "lattice_radius_m": (3 * body_atoms / (4 * np.pi)) ** (1 / 3) * dx,

@@ -51,7 +51,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
     record = new_record(scene, lay, plan, np_ranks, deck.name)
     stop = run_dir / STOP_FILE
     transient = scene["lift.transient"] * scene.decay_time * units.TIME
-    column = f"f_body[1][{7 + scene.line_axis}]"
+    column = f"f_body_mean[{1 + scene.line_axis}]"
     target = scene["lift.standard_error"] * scene.lift_scale * units.FORCE
     state = {"checks": 0}
 
@@ -83,7 +83,7 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
         col = parsed.table()
         kept = col["Time"] >= transient
         stats = statistics.block_average(col[column][kept])
-        force = np.array([np.mean(col[f"f_body[1][{k}]"][kept]) for k in (7, 8, 9)]) / units.FORCE
+        force = np.array([np.mean(col[f"f_body_mean[{k}]"][kept]) for k in (1, 2, 3)]) / units.FORCE
         decay = scene.decay_time * units.TIME
         reached = "averaged" in parsed.markers
         record.message = "" if reached else "end_time reached before lift.standard_error"
@@ -105,8 +105,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
                                                        col["Time"] >= col["Time"][-1] - decay)],
             "series_mean_velocity_m_s": scene.u_mean,
             # the body is free along x and in rotation: what is left of its mean force and torque
-            "zero_drag_residual": float(np.mean(col["f_body[1][7]"][kept])) / (scene.lift_scale * units.FORCE),
-            "zero_torque_residual": float(np.mean(col[f"f_body[1][{17 + scene.spin_axis}]"][kept]))
+            "zero_drag_residual": float(np.mean(col["f_body_mean[1]"][kept])) / (scene.lift_scale * units.FORCE),
+            "zero_torque_residual": float(np.mean(col[f"f_body_mean[{4 + scene.spin_axis}]"][kept]))
             / (scene.lift_scale * units.FORCE * scene.radius * units.LENGTH)})
         if plan["remesh_chunks"]:
             cycle = plan["check_every"] * plan["remesh_chunks"]

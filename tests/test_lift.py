@@ -1,12 +1,14 @@
 """The lift scenario without engines: its refusals, scales, reference, equilibria and statistics."""
 import json
 import math
+import re
 
 import numpy as np
 import pytest
 
 from comparison import lift
 from core import engine, scene as scenes, statistics
+from sph_case import lift as sph_lift
 from tests.conftest import load
 
 SPHERE = "lift_sphere.toml"
@@ -202,3 +204,25 @@ def test_the_report_shows_each_sph_positions_drift_next_to_its_lift(tmp_path):
     page, summary = (tmp_path / "report.html").read_text(), json.loads((tmp_path / "summary.json").read_text())
     assert "+1.790 +- 0.070 (drift 1.3)" in page and "+1.050 +- 0.110<" in page and page.count("(drift") == 1
     assert summary["curves"]["sph"]["drift"][0] == 1.34 and summary["curves"]["foam"]["drift"] == [None, None]
+
+
+def test_the_sph_held_force_is_averaged_over_every_step_not_sampled_in_phase_with_the_filter(tmp_path):
+    """A density filter every 20 steps makes the held force a sawtooth of that period (at 0.4 of
+    lift_stokes: C_L +1.6 right after a filter, +9.6 before the next; docs/lift.md). Rows every 10
+    steps taking the force as it stands would read only two phases of it (+7.6 against the all-step
+    mean +5.9): the deck's force and torque columns are means over every step since the last row."""
+    scene = load("lift_stokes.toml")
+    one = scene.with_values(scene.cases()[0][1])
+    deck, _, plan = sph_lift.write_deck(one, tmp_path)
+    text = deck.read_text()
+    assert one["sph.filter_every"] % plan["progress_every"] == 0          # the phase-locked case
+    mean = re.search(r"^fix\s+body_mean\s+all\s+ave/time\s+1\s+\$\{progress_every\}\s+\$\{progress_every\}\s+&\n\s+"
+                     r"(.*)$", text, re.M)
+    assert mean is not None
+    averaged = mean[1].split()
+    for k, name in enumerate(("force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z")):
+        assert averaged[k] == f"v_{name}"
+        assert re.search(rf"^variable\s+{name}\s+equal\s+f_body\[1\]\[{(7, 8, 9, 17, 18, 19)[k]}\]\s*$", text, re.M)
+    thermo = re.search(r"^thermo_style\s+custom\s+((?:.*&\n)*.*)$", text, re.M)[1].replace("&\n", " ").split()
+    assert thermo[2:5] == ["f_body_mean[1]", "f_body_mean[2]", "f_body_mean[3]"]
+    assert not {f"f_body[1][{k}]" for k in (7, 8, 9, 17, 18, 19)} & set(thermo)
