@@ -108,7 +108,9 @@ def test_a_density_filter_that_leaves_the_body_alone_keeps_its_calibration_and_r
     """The calibration's a = h sphere (h/dx = 3, about 4 s each) unfiltered, under `shepard_walls` (in the
     cube, which has no walls, the fluid's densities only: measured -0.16% on 2 ranks) and under
     `shepard_all` (the body's too: -1.3% and -1.6% in two runs): only a filter that leaves the body alone
-    keeps the table."""
+    keeps the table. Under each the steady drag balances the fluid's drive to 0.2%, the drag averaged over
+    every step (measured 1.0005, 1.0001, 1.0001; read at the rows alone, two phases of the filter's
+    sawtooth, `shepard_all`'s was 1.0061)."""
     h = studies.BODY_CALIBRATION_H
     radius = {}
     for density_filter in ("none", "shepard_walls", "shepard_all"):
@@ -116,6 +118,7 @@ def test_a_density_filter_that_leaves_the_body_alone_keeps_its_calibration_and_r
         record, result = bodies.run_sphere_drag(tmp_path / density_filter, h, h / 3, h, say=lambda _: None,
                                                 density_filter=density_filter)
         assert record.status == "ok", record.message
+        assert result["drag_balance"] == pytest.approx(1.0, abs=2e-3), density_filter
         radius[density_filter] = result["effective_radius_m"]
     deck_text = (tmp_path / "shepard_walls/in.drag.lmp").read_text()
     assert deck_text.count("variable        density_filter index shepard_walls\n") == 1
