@@ -94,7 +94,6 @@ def _series(parsed: LogParser, lay: Layout, rho0: float, before_step: float = ma
     q = np.column_stack([col[f"f_body[1][{k}]"] for k in (10, 11, 12, 13)])
     return {"t": col["Time"] / units.TIME, "centre": body_centre(col, lay),
             "velocity": np.column_stack([col[f"f_body[1][{k}]"] for k in (4, 5, 6)]) / units.VELOCITY,
-            "force": np.column_stack([col[f"f_body[1][{k}]"] for k in (7, 8, 9)]) / units.FORCE,
             "quaternion": q, "axis": orientation.major_axis(q, parsed.body[1:]) if len(q) else np.zeros((0, 3)),
             "omega": np.column_stack([col[f"f_body[1][{k}]"] for k in (14, 15, 16)]) * units.TIME,
             "density_spread": (col["c_rho_max"] - col["c_rho_min"]) / rho0,
@@ -132,7 +131,7 @@ def _earlier_parts(run_dir: Path, lay: Layout, rho0: float, step0: int) -> list[
 
 def run(scene, run_dir: Path, np_ranks: int = 1, say=print, resume: bool = False):
     """A free body released in the duct; (RunRecord, trajectory in SI or None): t, centre (x
-    unwrapped), velocity, force, quaternion, major axis, angular velocity, fluid density spread."""
+    unwrapped), velocity, quaternion, major axis, angular velocity, fluid density spread."""
     run_dir = Path(run_dir)
     restart_from, earlier, step0 = "none", [], None
     if resume and (found := resumable_checkpoint(scene, run_dir)):
