@@ -84,11 +84,14 @@ class LogParser:
                 self.wall_time = int(m[1]) * 3600 + int(m[2]) * 60 + int(m[3])
         return self
 
-    def column(self, name: str) -> np.ndarray:
-        return np.array([r[self.columns.index(name)] for r in self.rows])
-
     def table(self) -> dict[str, np.ndarray]:
+        """The thermo rows by column, each step once: a run's first row repeats the step the run
+        before it ended on (a remesh's setup and `run 0` add two more), and counted again it would
+        weigh a mean; the last row of a step is kept."""
         rows = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        if len(rows):
+            steps = rows[:, self.columns.index("Step")]
+            rows = rows[np.r_[steps[1:] != steps[:-1], True]]
         return {name: rows[:, i] for i, name in enumerate(self.columns)}
 
 

@@ -111,10 +111,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
         if plan["remesh_chunks"]:
             cycle = plan["check_every"] * plan["remesh_chunks"]
             steps, lift = col["Step"][kept], col[column][kept] / (scene.lift_scale * units.FORCE)
-            # a remesh step has a row from before the remesh and rows from after it: the last one counts
-            last = np.r_[steps[1:] != steps[:-1], True]
-            record.diagnostics["lift_by_remesh_phase"] = statistics.phase_means(steps[last] % cycle / cycle,
-                                                                                lift[last], REMESH_PHASES)
+            record.diagnostics["lift_by_remesh_phase"] = statistics.phase_means(steps % cycle / cycle, lift,
+                                                                                REMESH_PHASES)
         raw = {"force": force, "force_error": stats["standard_error"] / units.FORCE,
                "uncertainty": f"SPH: standard error over {record.diagnostics['averaging_time_s'] * 1e6:.0f} us"}
     return record, raw

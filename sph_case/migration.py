@@ -85,12 +85,9 @@ def resumable_checkpoint(scene, run_dir: Path) -> tuple[int, Path] | None:
 
 
 def _series(parsed: LogParser, lay: Layout, rho0: float, before_step: float = math.inf) -> dict:
-    """The trajectory in SI from a parsed log's rows (each step once, the last row of it kept; rows
-    before `before_step` only)."""
+    """The trajectory in SI from a parsed log's rows (each step once; rows before `before_step` only)."""
     col = parsed.table()
-    steps = col["Step"]
-    keep = np.flatnonzero(np.r_[steps[1:] != steps[:-1], True] & (steps < before_step)) if len(steps) else []
-    col = {k: v[keep] for k, v in col.items()}
+    col = {k: v[col["Step"] < before_step] for k, v in col.items()}
     q = np.column_stack([col[f"f_body[1][{k}]"] for k in (10, 11, 12, 13)])
     return {"t": col["Time"] / units.TIME, "centre": body_centre(col, lay),
             "velocity": np.column_stack([col[f"f_body[1][{k}]"] for k in (4, 5, 6)]) / units.VELOCITY,

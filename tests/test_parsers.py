@@ -183,3 +183,19 @@ def test_a_filtered_body_calibration_writes_its_own_table_beside_the_shipped_one
     assert len(failed) == len(studies.BODY_RATIOS) and failed[0]["message"] == "did not settle"
     changes = [p["effective_radius_change"] for p in stored["points"] if not p.get("status")]
     assert changes == pytest.approx([-0.01] * len(changes))
+
+
+def test_a_step_logged_again_by_the_next_run_or_a_remesh_counts_once():
+    """Each `run` logs the step the one before ended on again, and a remesh's setup and `run 0` add
+    two more rows there: counted each time, the step just before each remesh weighed three times in
+    the remeshed held lift's mean (at 0.4 of lift_stokes, remeshed every 11.7 us: C_L 4.01 against
+    4.54 counting each step once, the force being lowest just before a remesh)."""
+    header = "   Step          Time      f_body_mean[3]       c_rho_min      Atoms"
+    rows = [(s, s * 0.047, 1.0, 0.999) for s in range(0, 250, 10)]
+    remesh = [(250, 11.75, -2.0, 0.997), (250, 11.75, -2.0, 0.9993), (250, 11.75, -2.0, 0.9993)]
+    after = [(s, s * 0.047, 1.0, 0.999) for s in range(260, 510, 10)]
+    log = [header] + [f"{s} {t} {f} {r} 54560" for s, t, f, r in rows + remesh + after]
+    col = sph.parse_log("\n".join(log)).table()
+    assert np.array_equal(col["Step"], np.arange(0, 510, 10))
+    assert col["c_rho_min"][25] == 0.9993                           # the remeshed state's row is the one kept
+    assert np.mean(col["f_body_mean[3]"]) == pytest.approx((50 * 1.0 - 2.0) / 51)
