@@ -41,7 +41,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
     angles, state = [], {"used": 0, "shown": 0.0}
 
     def watch(parsed):
-        """Orientation of the rows added since the last look, unwrapped onto the earlier ones."""
+        """Orientation of the rows added since the last look, unwrapped onto the earlier ones (for the
+        stop; the record's phi is the whole table's, each step once)."""
         if parsed.body is None or len(parsed.rows) <= state["used"]:
             return
         index = [parsed.columns.index(name) for name in quaternion]
@@ -65,7 +66,8 @@ def run(scene, run_dir: Path, np_ranks: int = 1, say=print):
             record.message = "end_time reached before the half orbits"
         record_body(scene, lay, record, parsed.body)
         col = parsed.table()
-        turning = {"t": col["Time"] / units.TIME, "phi": np.array(angles), "rate": -col["f_body[1][15]"] * units.TIME,
-                   "centre": body_centre(col, lay)}
+        axes = orientation.major_axis(np.column_stack([col[name] for name in quaternion]), parsed.body[1:])
+        turning = {"t": col["Time"] / units.TIME, "phi": orientation.flow_gradient_angle(axes),
+                   "rate": -col["f_body[1][15]"] * units.TIME, "centre": body_centre(col, lay)}
     return record, turning
 

@@ -53,7 +53,8 @@ def test_lammps_couette_log_gives_the_body_and_its_turning():
     assert n_body == 100 and np.argmin(inertia) == 0 and inertia[1] / inertia[0] == pytest.approx(2.214, rel=1e-3)
     assert parsed.markers == {"orbit", "done"}
     col = parsed.table()
-    turning = col["f_body[1][12]"]                      # the first row twice: the deck's run 0, then run 250
+    turning = col["f_body[1][12]"]                      # step 0 once, though run 0 and run 250 both log it
+    assert np.all(np.diff(col["Step"]) > 0) and len(col["Step"]) == len(parsed.rows) - 1
     assert col["Step"][-1] == 250 and np.all(np.diff(turning) >= 0) and turning[-1] > 0.03
 
 
@@ -192,10 +193,11 @@ def test_a_step_logged_again_by_the_next_run_or_a_remesh_counts_once():
     4.54 counting each step once, the force being lowest just before a remesh)."""
     header = "   Step          Time      f_body_mean[3]       c_rho_min      Atoms"
     rows = [(s, s * 0.047, 1.0, 0.999) for s in range(0, 250, 10)]
-    remesh = [(250, 11.75, -2.0, 0.997), (250, 11.75, -2.0, 0.9993), (250, 11.75, -2.0, 0.9993)]
+    remesh = [(250, 11.75, -2.0, 0.997), (250, 11.75, -2.0, 0.9991), (250, 11.75, -2.0, 0.9993)]
     after = [(s, s * 0.047, 1.0, 0.999) for s in range(260, 510, 10)]
     log = [header] + [f"{s} {t} {f} {r} 54560" for s, t, f, r in rows + remesh + after]
     col = sph.parse_log("\n".join(log)).table()
     assert np.array_equal(col["Step"], np.arange(0, 510, 10))
     assert col["c_rho_min"][25] == 0.9993                           # the remeshed state's row is the one kept
     assert np.mean(col["f_body_mean[3]"]) == pytest.approx((50 * 1.0 - 2.0) / 51)
+    assert sph.parse_log(header).table()["Step"].shape == (0,)      # a log with no rows yet
