@@ -6,6 +6,7 @@
 #   make run SCENE=... METHOD=sph|foam [SET=...] [NP=2]
 #   make bench SCENE=... [SET=...]   error versus wall time, three resolutions per method
 #   make stability SCENE=... [SET=...] SPH stability sweep over time step and sound speed
+#   make plugin                    (re)build xcheck's LAMMPS plugin (sph_case/plugins/; make setup does)
 #   make calibrate                 re-measure the SPH wall offset and body offset (sph_case/*_offset.json)
 #   make throughput                SPH atom-steps/s of every shipped scene on 1 and 2 ranks
 
@@ -20,9 +21,9 @@ SETS   := $(foreach s,$(SET),--set $(s))
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup openfoam demo test test-fast compare run bench stability calibrate throughput clean
+.PHONY: setup openfoam plugin demo test test-fast compare run bench stability calibrate throughput clean
 
-setup: $(STAMP) openfoam
+setup: $(STAMP) openfoam plugin
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV) || { $(SUDO) apt-get update && $(SUDO) apt-get install -y python3-venv && $(PYTHON) -m venv $(VENV); }
@@ -36,13 +37,21 @@ openfoam:
 	  echo "installing Debian's openfoam (apt)"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openfoam; }
 
+# xcheck's own LAMMPS styles (sph_case/plugins/*.cpp) into $(VENV)/lib/xcheck/: compiled against the
+# wheel's headers when a source or the wheel's version changed (sph_case/plugin.py), with Debian's g++.
+plugin: $(STAMP)
+	@command -v g++ >/dev/null 2>&1 || { \
+	  echo "installing Debian's g++ (apt)"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq g++; }
+	@$(BIN)/python -m sph_case.plugin build
+
 demo: setup
 	$(BIN)/xcheck compare scenes/duct.toml --np $(NP)
 
 test: setup
 	$(BIN)/python -m pytest -ra --durations=25
 
-test-fast: $(STAMP)
+test-fast: $(STAMP) plugin
 	$(BIN)/python -m pytest -ra -m "not engine"
 
 compare: setup

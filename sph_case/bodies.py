@@ -10,7 +10,8 @@ import numpy as np
 from core import analytic, units
 from core.record import Failed, RunRecord, outcome
 from sph_case import walls
-from sph_case.deck import (BLOWUP_DENSITY_SPREAD, NEIGHBOUR_SKIN, STOP_FILE, Layout, h, particle_mass, spacing,
+from sph_case.deck import (BLOWUP_DENSITY_SPREAD, NEIGHBOUR_SKIN, STOP_FILE, Layout, h, particle_mass,
+                           regularise_variables, spacing,
                            stable_step)
 from sph_case.lammps import execute
 
@@ -158,9 +159,8 @@ def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_r
               "mu": mu_deck * units.VISCOSITY, "h": cutoff * um, "skin": NEIGHBOUR_SKIN * cutoff * um,
               "g": g * units.ACCELERATION, "dt": step * units.TIME, "max_spread": BLOWUP_DENSITY_SPREAD,
               "check_every": check, "progress_every": check // 10, "max_chunks": DRAG_MAX_DECAYS, "stop_file": STOP_FILE,
-              "regularise": "no" if density_filter == "none" else "yes", "density_filter": density_filter,
-              "filter_every": filter_every, "particle_shift": "none", "shift_coefficient": 0.0,
-              "ax": dx * um, "ay": dx * um, "az": dx * um, "remesh_chunks": 0}
+              "filter_every": filter_every, "remesh_chunks": 0,
+              **regularise_variables(density_filter, "none", 0.0, cutoff * um, [dx * um] * 3, density * units.DENSITY)}
     deck = run_dir / "in.drag.lmp"
     deck.write_text(f"# sphere drag calibration: h = {cutoff * um:g} um, dx = {dx * um:.4g} um, "
                     f"radius {radius * um:g} um, written by xcheck (units micro)\n"

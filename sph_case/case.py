@@ -20,17 +20,14 @@ from core import process
 from core.engine import Engine
 from core.record import Failed
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
-from sph_case import field, lift, migration, rotation, walls
-from sph_case.deck import (NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, dt, dt_limit, h, layout, periodic_length, regularised,
+from sph_case import field, lift, migration, plugin, rotation, walls
+from sph_case.deck import (NEIGHBOUR_SKIN, SKIN_M, VISCOUS_ACOUSTIC, corrected, dt, dt_limit, h, layout, periodic_length,
                            sound_speed, spacing)
 from sph_case.lammps import deck_command
 
 # atom-steps per second per core, for --plan: scenes/migration_sphere.toml (54 560 atoms) on 2 ranks of the
 # 2-core machine measured 0.50 M atom-steps/s (docs/migration.md; an earlier session's machine, 1.7 M)
 PLAN_THROUGHPUT = 0.25e6
-# the regularise driver's share of a corrected run: 25-27% of the free sphere's and prolate's wall time with the
-# migration scenes' filter every 20 steps (docs/migration.md); more frequent calls or the shift cost more
-REGULARISE_SHARE = 0.27
 # the largest density change the viscous pressure may cause, nu U_max / (c0^2 H/2) (Morris et al. 1997's delta):
 # at a low Re the scene's c0 = factor x U_max leaves the viscous stress, not the inertia, compressing the
 # fluid (the shipped scenes: 0.03-0.3%; the lift scene at Re = 1 with the factor 10: 1.3%)
@@ -95,14 +92,14 @@ class Sph(Engine, method="sph"):
                               choices=("interacting", "excluded")),
         "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
                                   "shepard: each fluid particle's density replaced by its Shepard kernel average "
-                                  "every sph.filter_every steps (sph_case/regularise.py); shepard_walls: the wall "
-                                  "particles' too (the body's left to keep its calibrated size); shepard_all: the "
+                                  "every sph.filter_every steps (the fix sph/regularise of sph_case/plugins/); "
+                                  "shepard_walls: the wall particles' too (the body's left to keep its calibrated size); shepard_all: the "
                                   "wall and body particles' too; summation: each fluid particle's density set to its "
                                   "kernel sum (a gap in the particles' arrangement lowers it)",
                                   choices=("none", "shepard", "shepard_walls", "shepard_all", "summation")),
         "sph.particle_shift": key("str", "none", "none: fluid particles move with their velocity only; fickian: each "
                                   "also moved down the gradient of the kernel concentration every sph.filter_every "
-                                  "steps (sph_case/regularise.py)", choices=("none", "fickian")),
+                                  "steps (the plugin's fix sph/regularise)", choices=("none", "fickian")),
         "sph.shift_coefficient": key("float", 0.04, "the particle shift's diffusion coefficient per call, x h^2 "
                                      "(sph.particle_shift)", (lambda v: 0 < v <= 0.2, "in (0, 0.2]")),
         "sph.filter_every": key("int", 20, "steps between two calls of the density filter and the particle shift",
@@ -188,6 +185,8 @@ class Sph(Engine, method="sph"):
         if errors:
             raise SceneError(errors)
         layout(scene)                   # the wall calibration's range
+        if corrected(scene):
+            plugin.check()              # the deck's fix sph/regularise: built, current, loadable
 
     def run(self, scene, run_dir, np_ranks=1, say=print, resume=False):
         if resume:
@@ -196,12 +195,12 @@ class Sph(Engine, method="sph"):
 
     def plan(self, scene) -> dict:
         """Atoms, time step and steps to run.end_time (an upper bound where the run stops on a
-        criterion), and the core-hours they take at the measured PLAN_THROUGHPUT (less the driver's
-        REGULARISE_SHARE where the deck has a density filter or a particle shift); for a free particle,
+        criterion), and the core-hours they take at the measured PLAN_THROUGHPUT (a remesh's time not
+        counted); for a free particle,
         whether a turn in place keeps it the kernel's reach from the walls."""
         lay, step = layout(scene), dt(scene)
         steps = math.ceil(scene.end_time / step)
-        throughput = PLAN_THROUGHPUT * (1 - REGULARISE_SHARE if regularised(scene) else 1)
+        throughput = PLAN_THROUGHPUT
         out = {"atoms": lay.atoms, "dt_s": step, "steps_to_end_time": steps,
                "core_hours_to_end_time": lay.atoms * steps / throughput / 3600,
                "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / throughput / 3600,

@@ -12,13 +12,23 @@ import numpy as np
 
 from core import units
 from core.scene import AUTO
-from sph_case import walls
+from sph_case import kernels, plugin, walls
 
 STOP_FILE = "xcheck.stop"       # the watched decks stop after the chunk in which this file appears
 BLOWUP_DENSITY_SPREAD = 0.1     # (rho_max - rho_min)/rho0 far past weak compressibility (~Ma^2)
 NEIGHBOUR_SKIN = 0.25           # fraction of h
 VISCOUS_ACOUSTIC = 2.5          # dt <= this x nu/c0^2 (measured, h/dx = 3; see dt_limit)
 SKIN_M = 0.5e-6                 # the neighbour skin the shortest periodic box must also hold
+# a soft threshold: the shift moves a particle by the part of h |grad C| above this. Lattice planes sliding
+# past one another in a curved shear have up to 0.0066 (their registry; a jitter of 0.01 dx gives 0.006 on
+# average, 0.05 dx 0.03). Shifted by it, a sheared lattice pairs up and its Morris viscosity falls (a
+# Kolmogorov flow's by 0.6% in 180 us and 4.8% in 480 us; a duct's flow speeds up by 1.3% in 244 us;
+# docs/stability.md). The disorder a body leaves is larger and is evened out as before.
+SHIFT_DEADBAND = 0.01
+SHIFT_CAP = 0.1                 # the largest shift per call, in lattice spacings
+# the particles whose densities a filter resets (the shift moves the fluid among them); other filters: the fluid
+FILTERED_TYPES = {"shepard_walls": (kernels.FLUID_TYPE, kernels.WALL_TYPE),
+                  "shepard_all": (kernels.FLUID_TYPE, kernels.WALL_TYPE, kernels.BODY_TYPE)}
 
 
 # --- the SPH settings a scene implies ------------------------------------------------------------
@@ -155,10 +165,34 @@ def particle_mass(scene, lay: Layout) -> float:
     return scene["fluid.density"] * units.DENSITY * lay.x.spacing * lay.y.spacing * lay.z.spacing
 
 
-def regularised(scene) -> bool:
-    """Whether the deck runs through sph_case/regularise.py (a density filter, a particle shift or a remesh)."""
-    return (scene["sph.density_filter"] != "none" or scene["sph.particle_shift"] != "none"
-            or scene["sph.remesh_every"] > 0)
+def corrected(scene) -> bool:
+    """Whether the deck has the plugin's fix sph/regularise (a density filter or a particle shift)."""
+    return scene["sph.density_filter"] != "none" or scene["sph.particle_shift"] != "none"
+
+
+def remeshed(scene) -> bool:
+    """Whether the deck runs under sph_case/remesh.py's driver (sph.remesh_every)."""
+    return scene["sph.remesh_every"] > 0
+
+
+def regularise_variables(density_filter: str, particle_shift: str, shift_coefficient: float, h_um: float,
+                         spacings_um, rho0: float, planes=()) -> dict[str, str]:
+    """The deck variables of its fix sph/regularise (sph_case/plugins/fix_sph_regularise.cpp): `planes`,
+    (axis, lo, hi) [um] of the walls bounding the fluid, along which alone the shift moves a particle
+    within h of them (shifted across them, the fluid left the walls: a duct's flow sped up by 0.8% in
+    232 us, 0.1% without, docs/stability.md)."""
+    args = [f"cutoff {h_um:.10g}"]
+    if density_filter == "summation":
+        args.append(f"density summation {rho0:.10g} {kernels.lattice_sum(spacings_um, h_um):.12g}")
+    elif density_filter != "none":
+        args.append("density shepard")
+    if particle_shift == "fickian":
+        args.append(f"shift fickian fluid {shift_coefficient:g} {SHIFT_CAP * min(spacings_um):.10g} {SHIFT_DEADBAND:g}")
+        args += [f"plane {axis} {lo:.10g} {hi:.10g}" for axis, lo, hi in planes]
+    used = density_filter != "none" or particle_shift != "none"
+    return {"regularise": "yes" if used else "no", "plugin": str(plugin.LIBRARY),
+            "filtered_types": " ".join(map(str, FILTERED_TYPES.get(density_filter, (kernels.FLUID_TYPE,)))),
+            "regularise_args": '"' + " ".join(args) + '"'}
 
 
 def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]) -> str:
@@ -173,23 +207,27 @@ def deck_header(scene, lay: Layout, steps: dict[str, int], extra: dict[str, str]
         "skin": f"{NEIGHBOUR_SKIN * h(scene) * units.LENGTH:.10g}",
         "dt": f"{dt(scene) * units.TIME:.10g}",
         "max_spread": f"{BLOWUP_DENSITY_SPREAD:g}",
-        "regularise": "yes" if regularised(scene) else "no",
         "density_filter": scene["sph.density_filter"],
-        "particle_shift": scene["sph.particle_shift"],
-        "shift_coefficient": f"{scene['sph.shift_coefficient']:g}",
         "filter_every": str(scene["sph.filter_every"]),
         "disorder": f"{scene['sph.initial_disorder']:g}",
         "remesh_chunks": "0",           # a remeshed deck's plan sets it (remesh_chunks)
     })
+    planes = [(axis, *map(float, direction.fluid_bounds)) for axis, direction in (("z", lay.z), ("y", lay.y))
+              if direction.wall_layers]
+    values.update(regularise_variables(scene["sph.density_filter"], scene["sph.particle_shift"],
+                                       scene["sph.shift_coefficient"], h(scene) * units.LENGTH,
+                                       [lay.x.spacing, lay.y.spacing, lay.z.spacing],
+                                       scene["fluid.density"] * units.DENSITY, planes))
     values.update({k: str(v) for k, v in steps.items()})
     lines = [f"# scene {scene.name}: written by xcheck; SI values converted to units micro",
              f"# wall offset {lay.offset_um:.4f} um ({scene['sph.wall_treatment']} walls); viscosity "
              f"{scene['fluid.viscosity']:g} Pa s / {scene['fluid.viscosity'] / deck_viscosity(scene):.4f} "
              f"({scene['sph.viscosity_treatment']})"]
-    if regularised(scene):
+    if corrected(scene):
         lines.append(f"# every {scene['sph.filter_every']} steps density filter {scene['sph.density_filter']}, particle "
-                     f"shift {scene['sph.particle_shift']}: run it with mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py "
-                     "-m sph_case.regularise <this deck>")
+                     f"shift {scene['sph.particle_shift']}: xcheck's LAMMPS plugin (make setup builds it)")
+    if remeshed(scene):
+        lines.append("# remeshed: run it with mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.remesh <this deck>")
     lines += [f"variable        {k} index {v}" for k, v in values.items()]
     return "\n".join(lines) + "\n\n"
 

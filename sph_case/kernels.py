@@ -1,5 +1,5 @@
-"""Lucy-kernel sums and fits over sets of SPH particles, shared by the driver's corrections
-(sph_case/regularise.py) and its remesh (sph_case/remesh.py), and the decks' atom types."""
+"""Lucy-kernel sums and fits over sets of SPH particles for the remesh (sph_case/remesh.py), and the
+decks' atom types. The per-step corrections are the plugin's, in C++ (sph_case/plugins/)."""
 from __future__ import annotations
 
 import numpy as np
@@ -29,14 +29,6 @@ def pairs_within(x: np.ndarray, targets: np.ndarray, h: float) -> coo_matrix:
 def kernel_sums(pairs: coo_matrix, weights: np.ndarray, values: np.ndarray) -> np.ndarray:
     """sum_j weight_ij values_j for each target i, the weights given per stored pair."""
     return coo_matrix((weights, (pairs.row, pairs.col)), shape=pairs.shape) @ values
-
-
-def shepard(x: np.ndarray, rho: np.ndarray, targets: np.ndarray, h: float, pairs: coo_matrix | None = None) -> np.ndarray:
-    """Shepard densities of the particles `targets` (indices into x) from all particles x with
-    densities rho, equal masses, kernel cutoff h."""
-    pairs = pairs_within(x, targets, h) if pairs is None else pairs
-    sums = kernel_sums(pairs, lucy(pairs.data / h), np.stack([np.ones(len(x)), 1 / rho], axis=1))
-    return sums[:, 0] / sums[:, 1]
 
 
 def lattice_sum(spacings, h: float) -> float:

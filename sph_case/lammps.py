@@ -1,7 +1,7 @@
 """Running `lmp` from the PyPI wheel on a deck, and reading its log as it is written.
 
-`execute` runs a deck in its run folder (with `lmp`, or through `sph_case.regularise` where the
-deck declares a density filter or particle shift: `deck_command`) and feeds each new log line to a
+`execute` runs a deck in its run folder (with `lmp`, or through `sph_case.remesh` where the
+deck is remeshed: `deck_command`) and feeds each new log line to a
 `LogParser` and to the caller's watcher (which may write the deck's stop file); `classify` turns the
 log into the record's diagnostics and status (a blow-up is Unstable, a failed command Failed).
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import re
-import shutil
 import sys
 from pathlib import Path
 
@@ -19,15 +18,16 @@ from core import process, units
 from core.record import Failed, RunRecord, Unstable
 from sph_case.deck import (BLOWUP_DENSITY_SPREAD, Layout, deck_viscosity, dt, dt_limit, periodic_length,
                            sound_speed)
+from sph_case.plugin import lmp_executable
 
 # --- the log ---------------------------------------------------------------------------------------
 CHECK = re.compile(r"^XCHECK check time (\S+) u_mean (\S+) previous (\S+)")
 HALT = re.compile(r"Fix halt condition for fix-id blowup met on step \d+ with value (\S+)")
 BODY = re.compile(r"^XCHECK body atoms (\S+) inertia (\S+) (\S+) (\S+)")
 WALL = re.compile(r"Total wall time: (\d+):(\d+):(\d+)")
-REGULARISE = re.compile(r"^XCHECK regularise calls (\d+) seconds (\S+) of (\S+)")
+REGULARISE = re.compile(r"^XCHECK regularise calls (\S+) seconds (\S+) of (\S+)")
 REMESHED = re.compile(r"^XCHECK remeshed fluid_vx (\S+) (\S+) seconds (\S+) body_atoms (\S+) centre_jump (\S+)")
-REGULARISED = re.compile(r"^variable\s+regularise\s+index\s+yes\s*$", re.M)
+REMESHED_DECK = re.compile(r"^variable\s+remesh_chunks\s+index\s+[1-9]", re.M)
 
 
 class LogParser:
@@ -70,7 +70,7 @@ class LogParser:
                 elif m := REMESHED.match(line):
                     self.remeshes.append(tuple(float(v) for v in m.groups()))
                 elif m := REGULARISE.match(line):
-                    self.regularise = {"regularise_calls": int(m[1]), "regularise_seconds": float(m[2]),
+                    self.regularise = {"regularise_calls": int(float(m[1])), "regularise_seconds": float(m[2]),
                                        "regularise_share": float(m[2]) / max(float(m[3]), 1e-9)}
                 else:
                     self.markers.add(line.split()[1])
@@ -116,6 +116,7 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
         record.diagnostics["remesh_fluid_velocity_change"] = max(abs(r[1] / r[0] - 1) for r in parsed.remeshes)
         record.diagnostics["remesh_body_atoms"] = [int(min(r[3] for r in parsed.remeshes)), int(max(r[3] for r in parsed.remeshes))]
         record.diagnostics["remesh_centre_jump_m"] = max(r[4] for r in parsed.remeshes) / units.LENGTH
+        record.diagnostics["remesh_seconds"] = sum(r[2] for r in parsed.remeshes)
     nan = bool(parsed.rows) and not np.all(np.isfinite(np.array(parsed.rows)))
     if parsed.halted or parsed.lost or nan:
         symptoms = []
@@ -133,11 +134,7 @@ def classify(record: RunRecord, parsed: LogParser, returncode: int) -> None:
 
 # --- running ---------------------------------------------------------------------------------------
 def lammps_command(np_ranks: int) -> list[str]:
-    bindir = Path(sys.executable).parent
-    lmp = str(bindir / "lmp") if (bindir / "lmp").exists() else shutil.which("lmp")
-    if lmp is None:
-        raise FileNotFoundError("lmp not found: install the PyPI lammps wheel (make setup)")
-    return _on_ranks(np_ranks, [lmp])
+    return _on_ranks(np_ranks, [lmp_executable()])
 
 
 def _on_ranks(np_ranks: int, command: list[str]) -> list[str]:
@@ -150,12 +147,12 @@ def _on_ranks(np_ranks: int, command: list[str]) -> list[str]:
 
 def deck_command(deck: Path, np_ranks: int, overrides: tuple[str, ...] = ()) -> list[str]:
     """The command that runs `deck` in its folder (with LAMMPS command-line `overrides`, e.g. -var):
-    `lmp`, or the regularise driver for a deck that declares a density filter or particle shift
-    (plain `lmp` would stop on its unset callback)."""
-    if REGULARISED.search(deck.read_text()):
+    `lmp`, or the remesh driver for a remeshed deck (it puts the particles back on their lattice
+    between the deck's runs)."""
+    if REMESHED_DECK.search(deck.read_text()):
         # one thread per rank: numpy's thread pool left to its default slows the ranks by 15% (measured)
         return _on_ranks(np_ranks, ["env", "OMP_NUM_THREADS=1", "OPENBLAS_NUM_THREADS=1", sys.executable, "-m", "mpi4py",
-                                    "-m", "sph_case.regularise", deck.name, *overrides])
+                                    "-m", "sph_case.remesh", deck.name, *overrides])
     return lammps_command(np_ranks) + ["-in", deck.name, "-log", "log.lammps", "-nocite", *overrides]
 
 

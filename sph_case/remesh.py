@@ -1,4 +1,8 @@
-"""The remesh of sph_case/regularise.py's driver (sph.remesh_every), between the deck's runs.
+"""The remesh (sph.remesh_every), between the deck's runs: this module's driver runs a remeshed deck
+through the wheel's `lammps` module (its LAMMPS has no PYTHON package, so a deck cannot call Python
+itself), the deck's runs a part at a time, the remesh on all particles gathered on every rank between:
+
+    mpirun -np 2 env OMP_NUM_THREADS=1 python -m mpi4py -m sph_case.remesh in.lift.lmp [lmp options]
 
 Between runs, for a duct (its deck, no body: every atom back on its own site) and
 for a sphere, held (a lift deck) or free (a migration deck):
@@ -22,6 +26,8 @@ for a sphere, held (a lift deck) or free (a migration deck):
 from __future__ import annotations
 
 import ctypes
+import re
+import sys
 import time
 from pathlib import Path
 
@@ -253,10 +259,50 @@ class Remesher:
         self.lmp.command("displace_atoms all move 0 0 0 units box")
         if not np.array_equal(new_types, types):       # the body's sites changed: its groups and rigid fix re-made
             self.scatter("type", new_types)
-            for command in ("unfix body", "group body clear", f"group body type {BODY_TYPE}", "group fluid clear",
-                            f"group fluid type {FLUID_TYPE}", self.body_fix):
+            commands = ["unfix body", "group body clear", f"group body type {BODY_TYPE}", "group fluid clear",
+                        f"group fluid type {FLUID_TYPE}", self.body_fix]
+            if self.lmp.has_id("group", "filtered"):     # the density filter's particles, chosen by type
+                commands += ["group filtered clear", f"group filtered type {self.lmp.extract_variable('filtered_types')}"]
+            for command in commands:
                 self.lmp.command(command)
         self.seconds += time.perf_counter() - start
         self.lmp.command(f'print "XCHECK remeshed fluid_vx {v[fluid, 0].mean():.8g} {new_v[new_fluid, 0].mean():.8g} '
                          f'seconds {time.perf_counter() - start:.3f} body_atoms {n_body} '
                          f'centre_jump {np.linalg.norm(new_centre - centre):.6g}"')
+
+
+def split_deck(text: str) -> tuple[str, str]:
+    """The deck up to its first `run` (set-up) and the rest (the runs, run a part at a time).
+    Each part is run as a file, so `jump SELF label` works within it, never across."""
+    first = re.search(r"^run\s", text, re.M)
+    if first is None:
+        raise ValueError("deck has no run command")
+    head, rest = text[:first.start()], text[first.start():]
+    for part in (head, rest):
+        labels = set(re.findall(r"^label\s+(\S+)", part, re.M))
+        for target in re.findall(r"jump\s+SELF\s+(\w+)", part):
+            if target not in labels:
+                raise ValueError(f"jump SELF {target} crosses the deck's first run (the remesh driver splits it there)")
+    return head, rest
+
+
+def main(argv: list[str]) -> int:
+    from mpi4py import MPI  # noqa: F401  first: LAMMPS then runs on MPI_COMM_WORLD
+    from lammps import lammps
+    deck = Path(argv[0])
+    head, rest = split_deck(deck.read_text())
+    setup_file, runs_file = deck.with_name(deck.stem + ".setup.lmp"), deck.with_name(deck.stem + ".runs.lmp")
+    setup_file.write_text(head)
+    runs_file.write_text(rest)
+    lmp = lammps(cmdargs=["-log", "log.lammps", "-nocite", *argv[1:]])
+    lmp.file(str(setup_file))
+    body_fix = re.search(r"^fix\s+body\s+body\s+rigid/meso\b.*$", head, re.M)
+    resuming = re.search(r"^variable\s+resuming\s+index\s+1\s*$", head, re.M) is not None
+    remesher = Remesher(lmp, int(lmp.extract_variable("remesh_chunks")), body_fix[0] if body_fix else None, resuming)
+    remesher.run(runs_file)
+    lmp.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -274,7 +274,7 @@ def test_sph_sphere_spins_at_half_the_shear_rate_with_its_own_pairs(tmp_path, pa
 
 def test_regularised_fluid_holds_its_density_and_keeps_the_sphere_spinning_at_half_the_shear_rate(tmp_path):
     """sph.density_filter = shepard and sph.particle_shift = fickian (the lammps module drives the
-    deck, sph_case/regularise.py): over the same 20 us the sphere test above spreads the fluid
+    deck, the plugin's fix sph/regularise): over the same 20 us the sphere test above spreads the fluid
     density by 0.68% uncorrected, 0.25% filtered (measured); the spin stays at half the shear rate."""
     scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
                  "run.end_time=2e-5", "sph.body_pairs=interacting", "sph.density_filter=shepard",
@@ -420,7 +420,7 @@ import sys
 import numpy as np
 from mpi4py import MPI          # first: it loads the MPICH wheel's library that LAMMPS links to
 from lammps import lammps
-from sph_case.regularise import split_deck
+from sph_case.remesh import split_deck
 head, _ = split_deck(open(sys.argv[1]).read())
 lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
 lmp.commands_string(head)

@@ -1,19 +1,25 @@
-"""The particle regularisation (sph_case/regularise.py): the Shepard and summation density
-re-initialisations, the Fickian particle shift and the remesh's fit on lattices with a known answer,
-and the command such a deck is run with."""
+"""The particle regularisation: the plugin's fix sph/regularise (sph_case/plugins/) run in the wheel's
+`lmp` on small particle sets with a known answer, and against the Python driver it replaced (its
+formulas kept here as the reference) to round-off; the remesh's kernel sums and fit; the command
+each deck is run with."""
+import json
 import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.sparse import coo_matrix
 
 from sph_case import lammps as sph
+from sph_case import plugin
+from sph_case.deck import SHIFT_DEADBAND
 from sph_case.deck import dt as deck_dt
-from sph_case.kernels import lattice_sum, lucy, quadratic_fit, shepard, summation
-from sph_case.regularise import SHIFT_DEADBAND, shift, split_deck
-from sph_case.remesh import chunk_passes, nearest_body_sites, remade_lattice
+from sph_case.kernels import kernel_sums, lattice_sum, lucy, pairs_within, quadratic_fit, summation
+from sph_case.remesh import chunk_passes, nearest_body_sites, remade_lattice, split_deck
 
 H, DX = 1.5, 0.5        # the shipped h/dx = 3
+LUCY_GRADIENT = 315 / (4 * np.pi)
 
 
 def lattice(n=16):
@@ -25,19 +31,145 @@ def interior(x, margin=H):
     return np.flatnonzero(np.all((x > margin) & (x < 16 * DX - margin), axis=1))
 
 
-def test_a_uniform_density_is_kept_exactly():
+# --- the Python driver's formulas (before the plugin): the reference the C++ must give to round-off --
+def reference_shepard(x, rho, targets, h, pairs=None):
+    pairs = pairs_within(x, targets, h) if pairs is None else pairs
+    sums = kernel_sums(pairs, lucy(pairs.data / h), np.stack([np.ones(len(x)), 1 / rho], axis=1))
+    return sums[:, 0] / sums[:, 1]
+
+
+def reference_shift(x, rho, targets, h, mass, coefficient, cap, pairs: coo_matrix | None = None, walls=(),
+                    deadband=SHIFT_DEADBAND):
+    pairs = pairs_within(x, targets, h) if pairs is None else pairs
+    volume = mass / rho
+    sums = kernel_sums(pairs, (1 - pairs.data / h) ** 2, np.column_stack([volume, volume[:, None] * x]))
+    gradient = LUCY_GRADIENT / h**5 * (x[targets] * sums[:, :1] - sums[:, 1:])
+    size = np.linalg.norm(gradient, axis=1)
+    kept = np.maximum(size - deadband / h, 0.0) / np.maximum(size, 1e-300)
+    moves = coefficient * h**2 * gradient * kept[:, None]
+    for axis, lo, hi in walls:
+        moves[(x[targets, axis] - lo < h) | (hi - x[targets, axis] < h), axis] = 0.0
+    length = np.linalg.norm(moves, axis=1)
+    return moves * np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
+
+
+# --- the plugin run in the wheel's lmp -----------------------------------------------------------------
+def regularised(tmp_path, x, rho, types, fix_args, filtered="1 2 3", box=None, boundary="p f f", steps=0, ranks=1):
+    """Positions and densities after `steps` steps (0: the run's set-up alone, one call) of fix
+    sph/regularise every step with `fix_args`, on particles at x with densities rho and types, at rest,
+    no pair forces and no integrator (only the fix moves them), equal masses DX^3."""
+    box = np.max(x, axis=0) + DX if box is None else np.asarray(box, float)
+    lines = ["xcheck plugin test", "", f"{len(x)} atoms", "3 atom types",
+             *(f"0 {float(box[k])!r} {lo}lo {lo}hi" for k, lo in enumerate("xyz")), "", "Atoms # sph", ""]
+    lines += [f"{i + 1} {t} {float(r)!r} 0 0 {float(p[0])!r} {float(p[1])!r} {float(p[2])!r}"
+              for i, (p, r, t) in enumerate(zip(x, rho, types))]
+    (tmp_path / "data.txt").write_text("\n".join(lines) + "\n")
+    (tmp_path / "in.test").write_text(f"""units micro
+atom_style sph
+dimension 3
+boundary {boundary}
+atom_modify map array
+read_data data.txt
+mass * {DX**3!r}
+comm_modify cutoff {H + 0.5}
+plugin load {plugin.check()}
+group filtered type {filtered}
+group fluid type 1
+fix regularise filtered sph/regularise 1 cutoff {H} {fix_args}
+compute rho all sph/rho/atom
+run {steps}
+write_dump all custom out.txt id x y z c_rho modify format float %.17g sort id
+print "XCHECK regularise calls $(f_regularise[1]) seconds $(f_regularise[2]) of $(f_regularise[3])"
+""")
+    done = subprocess.run(sph.lammps_command(ranks) + ["-in", "in.test", "-log", "log.test", "-nocite"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    calls = int(float(re.search(r"^XCHECK regularise calls (\S+)", done.stdout, re.M)[1]))
+    assert calls == steps + 1           # every step, once each: the set-up's and each step's post-force
+    out = np.loadtxt(tmp_path / "out.txt", skiprows=9)
+    return out[:, 1:4], out[:, 4]
+
+
+def jittered(n=12, seed=5):
+    """A lattice jittered by up to 0.2 dx, densities +-2%, walls below z = 1.5 um and a body of radius 1.2 um:
+    the three types, in a box periodic along x."""
+    rng = np.random.default_rng(seed)
+    x = lattice(n) + rng.uniform(-0.2, 0.2, (n**3, 3)) * DX
+    rho = 1.0 + 0.02 * rng.uniform(-1, 1, n**3)
+    types = np.where(x[:, 2] < 1.5, 2, 1)
+    types[np.linalg.norm(x - [3.0, 3.0, 3.5], axis=1) < 1.2] = 3
+    return x % (n * DX), rho, types
+
+
+def with_x_images(x, length):
+    """x and the images along x of the particles within h of either end (the periodic box's ghosts)."""
+    ends = np.flatnonzero((x[:, 0] < H) | (x[:, 0] > length - H))
+    shift = np.where(x[ends, 0] < H, length, -length)
+    return np.vstack([x, x[ends] + np.outer(shift, [1.0, 0.0, 0.0])]), np.concatenate([np.arange(len(x)), ends])
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("ranks", [1, 2])
+@pytest.mark.parametrize("density, filtered", [("shepard", "1 2 3"), ("shepard", "1 2"), ("shepard", "1"),
+                                               ("summation", "1")])
+def test_one_pass_of_the_density_filter_gives_the_python_driver_s_densities(tmp_path, density, filtered, ranks):
+    """shepard_all, shepard_walls, shepard (fluid) and summation on a jittered three-type box, periodic
+    along x, on one rank and two (ghosts across the ranks): the driver's densities to 1e-12, the others'
+    left as they were."""
+    x, rho, types = jittered()
+    length = 12 * DX
+    reference = float(lattice_sum([DX] * 3, H))
+    args = "density shepard" if density == "shepard" else f"density summation 1.0 {reference!r}"
+    new_x, new_rho = regularised(tmp_path, x, rho, types, args, filtered, box=[length] * 3, ranks=ranks)
+    targets = np.flatnonzero(np.isin(types, [int(t) for t in filtered.split()]))
+    stacked, source = with_x_images(x, length)
+    expected = rho.copy()
+    if density == "shepard":
+        expected[targets] = reference_shepard(stacked, rho[source], targets, H)
+    else:
+        expected[targets] = summation(stacked, targets, H, 1.0, reference)
+    assert np.abs(new_rho - expected).max() < 1e-12
+    assert np.abs(new_rho - rho).max() > 1e-3            # the filter did something: it would fail undone
+    assert np.array_equal(new_x, x)
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_one_shift_gives_the_python_driver_s_positions(tmp_path, ranks):
+    """The Fickian shift with its dead band, its cap and the wall plane (fluid within h of z = 1.5 um
+    moved along it only), from the densities before the filter that runs with it: the driver's moves to
+    1e-12 um, the walls and the body unmoved."""
+    x, rho, types = jittered()
+    length = 12 * DX
+    coefficient, cap = 0.08, 0.02 * DX
+    args = f"density shepard shift fickian fluid {coefficient} {cap!r} {SHIFT_DEADBAND} plane z 1.5 {length}"
+    new_x, new_rho = regularised(tmp_path, x, rho, types, args, box=[length] * 3, ranks=ranks)
+    stacked, source = with_x_images(x, length)
+    fluid = np.flatnonzero(types == 1)
+    moves = reference_shift(stacked, rho[source], fluid, H, DX**3, coefficient, cap, walls=((2, 1.5, length),))
+    expected = x.copy()
+    expected[fluid] += moves
+    assert np.abs(new_x - expected).max() < 1e-12
+    lengths = np.linalg.norm(moves, axis=1)
+    assert np.sum(lengths == 0) > 0 and np.sum(np.isclose(lengths, cap)) > 0 and np.sum((lengths > 0) & (lengths < cap)) > 0
+    near_wall = fluid[x[fluid, 2] < 1.5 + H]
+    assert np.all(new_x[near_wall, 2] == x[near_wall, 2]) and np.abs(new_x[near_wall, :2] - x[near_wall, :2]).max() > 0
+    assert np.allclose(new_rho[types == 3], reference_shepard(stacked, rho[source], np.flatnonzero(types == 3), H),
+                       rtol=1e-12)
+
+
+@pytest.mark.engine
+def test_a_uniform_density_is_kept_exactly_and_particle_scale_noise_removed(tmp_path):
     x = lattice()
-    rho = np.full(len(x), 1.013)
     inside = interior(x)
-    assert np.allclose(shepard(x, rho, inside, H), 1.013, rtol=1e-13, atol=0)
-
-
-def test_particle_scale_noise_is_removed_and_a_smooth_field_kept():
-    x = lattice()
+    _, uniform = regularised(tmp_path, x, np.full(len(x), 1.013), np.ones(len(x), int), "density shepard",
+                             box=[8.0] * 3, boundary="f f f")
+    assert np.allclose(uniform, 1.013, rtol=1e-13, atol=0)
     smooth = 1.0 + 0.02 * np.sin(2 * np.pi * x[:, 0] / (16 * DX))     # 8 um wavelength, 5.3 h
     noisy = smooth + np.random.default_rng(1).normal(0.0, 0.01, len(x))
-    inside = interior(x)
-    filtered = shepard(x, noisy, inside, H)
+    _, filtered = regularised(tmp_path, x, noisy, np.ones(len(x), int), "density shepard", box=[8.0] * 3,
+                              boundary="f f f")
+    filtered = filtered[inside]
     before, after = np.std(noisy[inside] - smooth[inside]), np.std(filtered - smooth[inside])
     assert after < 0.3 * before      # white noise over ~110 weighted neighbours: ~0.22 of it is left
     # a kernel average of a wave of 5.3 h damps it by a few per cent, no more
@@ -46,12 +178,14 @@ def test_particle_scale_noise_is_removed_and_a_smooth_field_kept():
     assert abs(np.mean(filtered) - np.mean(noisy[inside])) < 1e-3
 
 
-def test_each_particle_counts_once_itself_included():
-    x = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [5.0, 0.0, 0.0]])
+@pytest.mark.engine
+def test_each_particle_counts_once_itself_included(tmp_path):
+    x = np.array([[1.0, 1.0, 1.0], [1.5, 1.0, 1.0], [6.0, 1.0, 1.0]])
     rho = np.array([1.0, 2.0, 1.5])
     w = (1 + 3 / 3) * (1 - 1 / 3) ** 3          # the neighbour's weight at q = 1/3, relative to the self term
     expected = (1 + w) / (1 / 1.0 + w / 2.0)
-    assert shepard(x, rho, np.array([0, 2]), H) == pytest.approx([expected, 1.5], rel=1e-12)
+    _, new = regularised(tmp_path, x, rho, [1, 2, 1], "density shepard", "1", box=[8.0] * 3, boundary="f f f")
+    assert new == pytest.approx([expected, 2.0, 1.5], rel=1e-12)
 
 
 def test_summation_keeps_a_lattice_at_rho0_and_sees_a_gap_that_shepard_does_not():
@@ -71,7 +205,7 @@ def test_summation_keeps_a_lattice_at_rho0_and_sees_a_gap_that_shepard_does_not(
     assert len(near) == 6
     drop = 1.0 - summation(x_gap, near, H, 1.0, reference)
     assert drop == pytest.approx(np.full(6, lucy(DX / H) / reference), rel=1e-12)
-    assert np.allclose(shepard(x_gap, np.ones(len(x_gap)), near, H), 1.0, rtol=1e-13)
+    assert np.allclose(reference_shepard(x_gap, np.ones(len(x_gap)), near, H), 1.0, rtol=1e-13)
 
 
 def concentration_spread(x, inside):
@@ -79,74 +213,95 @@ def concentration_spread(x, inside):
     return np.std(c) / np.mean(c)
 
 
-def test_a_regular_lattice_is_not_shifted_and_a_particle_pushed_aside_is_pushed_back():
+SHIFT = f"shift fickian fluid 0.04 {0.1 * DX} {SHIFT_DEADBAND}"
+
+
+@pytest.mark.engine
+def test_a_regular_lattice_is_not_shifted_and_a_particle_pushed_aside_is_pushed_back(tmp_path):
     x = lattice()
-    inside = interior(x)
-    rho = np.ones(len(x))
-    assert np.abs(shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)).max() < 1e-13
-    moved = inside[len(inside) // 2]
+    moved = interior(x)[len(interior(x)) // 2]
     x[moved, 0] += 0.1 * DX
-    back = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX)[0]
+    types = np.full(len(x), 2)
+    types[moved] = 1
+    new_x, _ = regularised(tmp_path, x, np.ones(len(x)), types, SHIFT, box=[8.0] * 3, boundary="f f f")
+    back = new_x[moved] - x[moved]
     assert back[0] < 0 and abs(back[0]) < 0.1 * DX and np.allclose(back[1:], 0, atol=1e-12)
-    capped = shift(x, rho, np.array([moved]), H, DX**3, 100.0, 0.01 * DX)[0]
-    assert np.linalg.norm(capped) == pytest.approx(0.01 * DX)
+    capped, _ = regularised(tmp_path, x, np.ones(len(x)), types, f"shift fickian fluid 100 {0.01 * DX} {SHIFT_DEADBAND}",
+                            box=[8.0] * 3, boundary="f f f")
+    assert np.linalg.norm(capped[moved] - x[moved]) == pytest.approx(0.01 * DX)
+    x[moved, 0] -= 0.1 * DX
+    still, _ = regularised(tmp_path, x, np.ones(len(x)), np.ones(len(x), int), SHIFT, box=[8.0] * 3, boundary="f f f")
+    assert np.abs(still[interior(x)] - x[interior(x)]).max() < 1e-13
 
 
-def test_next_to_a_wall_a_particle_is_shifted_only_along_it():
+@pytest.mark.engine
+def test_next_to_a_wall_a_particle_is_shifted_only_along_it(tmp_path):
     x = lattice()
-    rho = np.ones(len(x))
     moved = interior(x)[len(interior(x)) // 2]
     x[moved] += [0.1 * DX, 0.0, 0.1 * DX]
-    free = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX)[0]
-    wall = (2, x[moved, 2] - 0.5 * H, x[moved, 2] + 5 * H)          # a wall plane half h below it
-    along = shift(x, rho, np.array([moved]), H, DX**3, 0.04, 0.1 * DX, walls=(wall,))[0]
+    types = np.full(len(x), 2)
+    types[moved] = 1
+    free, _ = regularised(tmp_path, x, np.ones(len(x)), types, SHIFT, box=[8.0] * 3, boundary="f f f")
+    plane = f"plane z {float(x[moved, 2] - 0.5 * H)!r} {float(x[moved, 2] + 5 * H)!r}"          # a wall plane half h below it
+    along, _ = regularised(tmp_path, x, np.ones(len(x)), types, f"{SHIFT} {plane}", box=[8.0] * 3, boundary="f f f")
+    free, along = free[moved] - x[moved], along[moved] - x[moved]
     assert free[2] < 0 and along[2] == 0 and along[0] == pytest.approx(free[0])
 
 
-def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away():
+@pytest.mark.engine
+def test_repeated_shifts_even_out_a_disordered_lattice_without_carrying_it_away(tmp_path):
     x = lattice(20) + np.random.default_rng(2).normal(0.0, 0.1 * DX, (20**3, 3))
     inside = np.flatnonzero(np.all((x > 2 * H) & (x < 20 * DX - 2 * H), axis=1))
-    rho = np.ones(len(x))
+    types = np.full(len(x), 2)
+    types[inside] = 1
     before, start = concentration_spread(x, inside), x[inside].copy()
-    for _ in range(20):
-        x[inside] += shift(x, rho, inside, H, DX**3, 0.04, 0.1 * DX)
+    shifted, _ = regularised(tmp_path, x - x.min() + DX, np.ones(len(x)), types, SHIFT, box=[12.0] * 3,
+                             boundary="f f f", steps=19)
+    x = shifted + x.min() - DX
     assert concentration_spread(x, inside) < 0.3 * before          # measured: 0.0241 -> 0.0035 (0.0027 without the dead band)
     assert np.abs(np.mean(x[inside] - start, axis=0)).max() < 0.01 * DX
     assert np.linalg.norm(x[inside] - start, axis=1).max() < 0.5 * DX      # measured 0.27 dx; the caps allow 2
 
 
-def test_a_sheared_lattice_is_not_shifted_though_its_sliding_planes_give_a_gradient():
+@pytest.mark.engine
+def test_a_sheared_lattice_is_not_shifted_though_its_sliding_planes_give_a_gradient(tmp_path):
     """Planes slid along x by a curved shear (each by its own fraction of a spacing, as a Kolmogorov
     flow leaves them): their registry gives grad C a size below the dead band; shifted by it anyway, a
     sheared lattice pairs up and its viscosity falls (docs/stability.md)."""
     x = lattice()
     inside = interior(x, 2 * H)
     x[:, 0] += np.mod(4 * DX * np.sin(2 * np.pi * x[:, 2] / (16 * DX)), DX)
-    rho = np.ones(len(x))
-    registry = shift(x, rho, inside, H, DX**3, 0.12, 0.1 * DX, deadband=0.0)
-    size = np.linalg.norm(registry, axis=1) / (0.12 * H**2) * H           # h |grad C|
-    assert 0.003 < size.max() < SHIFT_DEADBAND                             # measured 0.0066
-    assert np.abs(shift(x, rho, inside, H, DX**3, 0.12, 0.1 * DX)).max() == 0.0
+    types = np.full(len(x), 2)
+    types[inside] = 1
+    box, free = [8.5, 8.0, 8.0], "f f f"
+    registry, _ = regularised(tmp_path, x, np.ones(len(x)), types, f"shift fickian fluid 0.12 {0.1 * DX} 0", box=box,
+                              boundary=free)
+    size = np.linalg.norm(registry - x, axis=1) / (0.12 * H**2) * H           # h |grad C|
+    assert 0.003 < size.max() < SHIFT_DEADBAND                                 # measured 0.0066
+    banded, _ = regularised(tmp_path, x, np.ones(len(x)), types, f"shift fickian fluid 0.12 {0.1 * DX} {SHIFT_DEADBAND}",
+                            box=box, boundary=free)
+    assert np.abs(banded - x).max() == 0.0
 
 
-def test_the_deck_is_split_at_its_first_run_and_a_regularised_deck_runs_under_the_driver(tmp_path):
+def test_the_deck_is_split_at_its_first_run_and_only_a_remeshed_deck_runs_under_the_driver(tmp_path):
     text = ("fix integrate fluid sph\n"
             "run             0\nlabel loop\nrun 10\njump SELF loop\n")
     head, rest = split_deck(text)
     assert head.endswith("fix integrate fluid sph\n") and rest.startswith("run             0")
     deck = tmp_path / "in.lift.lmp"
-    deck.write_text("variable        regularise index yes\n" + text)
+    deck.write_text("variable        regularise index yes\nvariable        remesh_chunks index 3\n" + text)
     command = sph.deck_command(deck, 2, ("-var", "max_chunks", "1"))
-    assert command[-6:] == ["-m", "sph_case.regularise", "in.lift.lmp", "-var", "max_chunks", "1"]
-    deck.write_text("variable        regularise index no\n" + text)
-    assert "-in" in sph.deck_command(deck, 1) and "sph_case.regularise" not in sph.deck_command(deck, 1)
+    assert command[-6:] == ["-m", "sph_case.remesh", "in.lift.lmp", "-var", "max_chunks", "1"]
+    deck.write_text("variable        regularise index yes\nvariable        remesh_chunks index 0\n" + text)
+    assert "-in" in sph.deck_command(deck, 1) and "sph_case.remesh" not in sph.deck_command(deck, 1)
 
 
 @pytest.mark.parametrize("deck", ["channel", "couette", "lift", "migration", "sphere_drag"])
-def test_every_shipped_deck_splits_with_its_jumps_inside_each_part(deck):
-    from sph_case import regularise
-    head, rest = split_deck((Path(regularise.__file__).parent / f"{deck}.lmp").read_text())
-    assert "fix regularise all external" in head and rest.startswith("run")
+def test_every_shipped_deck_splits_with_its_jumps_inside_each_part_and_loads_the_plugin_fix(deck):
+    from sph_case import remesh
+    head, rest = split_deck((Path(remesh.__file__).parent / f"{deck}.lmp").read_text())
+    assert "fix regularise filtered sph/regularise ${filter_every} ${regularise_args}" in head and rest.startswith("run")
+    assert "plugin load ${plugin}" in head and "XCHECK regularise calls $(f_regularise[1])" in rest
 
 
 def test_a_jump_across_the_first_run_is_refused():
@@ -154,21 +309,29 @@ def test_a_jump_across_the_first_run_is_refused():
         split_deck("label loop\nrun 10\njump SELF loop\n")
 
 
-@pytest.mark.parametrize("density, shifted, driver", [("none", "none", False), ("shepard", "none", True),
-                                                      ("shepard_walls", "none", True), ("shepard_all", "none", True),
-                                                      ("none", "fickian", True)])
-def test_the_scene_s_corrections_choose_the_driver(tmp_path, density, shifted, driver):
+@pytest.mark.parametrize("density, shifted, fix", [
+    ("none", "none", None), ("shepard", "none", ("1", "cutoff 1.5 density shepard")),
+    ("shepard_walls", "none", ("1 2", "cutoff 1.5 density shepard")),
+    ("shepard_all", "none", ("1 2 3", "cutoff 1.5 density shepard")),
+    ("summation", "none", ("1", "cutoff 1.5 density summation 1 ")),
+    ("none", "fickian", ("1", "cutoff 1.5 shift fickian fluid 0.04 0.0493"))])
+def test_the_scene_s_corrections_choose_the_plugin_fix_and_its_arguments(tmp_path, density, shifted, fix):
     from sph_case import lift
     from tests.conftest import load
     scene = load("lift_sphere.toml", "lift.positions=[0.2]", f"sph.density_filter={density}",
                  f"sph.particle_shift={shifted}")
     deck, _, _ = lift.write_deck(scene, tmp_path)
-    assert ("sph_case.regularise" in sph.deck_command(deck, 2)) == driver
-    assert "fix regularise all external pf/callback ${filter_every} 1" in deck.read_text()
+    text = deck.read_text()
+    assert "sph_case.remesh" not in sph.deck_command(deck, 2) and "-in" in sph.deck_command(deck, 2)
+    assert re.search(r"^variable\s+regularise index (\S+)", text, re.M)[1] == ("no" if fix is None else "yes")
+    if fix is not None:
+        assert re.search(r"^variable\s+filtered_types index (.+)$", text, re.M)[1] == fix[0]
+        args = re.search(r'^variable\s+regularise_args index "(.+)"$', text, re.M)[1]
+        assert args.startswith(fix[1]) and ("plane z" in args and "plane y" in args) == (shifted == "fickian")
 
 
 def test_the_corrections_share_of_the_run_is_read_from_the_log():
-    parsed = sph.parse_log("XCHECK done\nXCHECK regularise calls 41 seconds 12.5 of 50.0\n")
+    parsed = sph.parse_log("XCHECK regularise calls 41 seconds 12.5 of 50\nXCHECK done\n")
     assert parsed.regularise == {"regularise_calls": 41, "regularise_seconds": 12.5, "regularise_share": 0.25}
     assert "done" in parsed.markers
 
@@ -197,7 +360,7 @@ def test_a_remeshed_lift_deck_runs_under_the_driver_one_chunk_per_remesh(tmp_pat
     from tests.conftest import load
     scene = load("lift_sphere.toml", "lift.positions=[0.2]", "sph.remesh_every=2.4e-5")
     deck, _, plan = lift.write_deck(scene, tmp_path)
-    assert "sph_case.regularise" in sph.deck_command(deck, 2)
+    assert "sph_case.remesh" in sph.deck_command(deck, 2)
     assert plan["remesh_chunks"] == round(2.4e-5 / scene.decay_time) == 2
     assert "variable        remesh_chunks index 2" in deck.read_text()
     assert "variable        chunk loop ${first_chunk} ${max_chunks}" in deck.read_text()   # run a part at a time
@@ -214,7 +377,7 @@ def test_a_remeshed_duct_deck_runs_its_steady_loop_a_part_at_a_time(tmp_path):
     scene = load("duct.toml", "sph.remesh_every=3e-6")
     deck, _, plan = field.write_deck(scene, tmp_path)
     text = deck.read_text()
-    assert "sph_case.regularise" in sph.deck_command(deck, 2) and plan["remesh_chunks"] == 1
+    assert "sph_case.remesh" in sph.deck_command(deck, 2) and plan["remesh_chunks"] == 1
     # in whole samples, so that the sampling run starts on one and writes all its frames
     assert plan["check_every"] * deck_dt(scene) == pytest.approx(3e-6, rel=0.2) and plan["check_every"] % plan["sample_every"] == 0
     head, runs = split_deck(text)
@@ -328,3 +491,47 @@ def test_a_body_remeshed_more_often_than_its_sites_change_still_moves_as_it_move
     for _ in range(30):
         _, _, _, centre, miss = nearest_body_sites(SITES, centre + velocity, miss, SHAPE, lattice_offset, RADIUS, BOX_X, DX)
     assert np.linalg.norm(centre - moved) < 0.05 * DX and np.linalg.norm(miss) < 0.05 * DX
+
+
+# --- the plugin's build and its checks: one line each, before any run --------------------------------
+def test_a_missing_compiler_is_one_line_naming_it(tmp_path):
+    with pytest.raises(plugin.PluginError, match=r"^compiler '/nowhere/g\+\+' not found: .*apt-get install g\+\+") as error:
+        plugin.build(tmp_path / "xcheckplugin.so", compiler="/nowhere/g++")
+    assert "\n" not in str(error.value)
+
+
+def test_a_failed_build_is_one_line_with_the_compiler_s_first_error(tmp_path, monkeypatch):
+    sources = tmp_path / "plugins"
+    sources.mkdir()
+    (sources / "broken.cpp").write_text("int main() { return undeclared_name; }\n")
+    monkeypatch.setattr(plugin, "SOURCES", sources)
+    with pytest.raises(plugin.PluginError, match=r"^building the LAMMPS plugin failed \(g\+\+ exited 1\): .*undeclared_name") as error:
+        plugin.build(tmp_path / "xcheckplugin.so")
+    assert "\n" not in str(error.value) and not (tmp_path / "xcheckplugin.so").exists()
+
+
+@pytest.mark.engine
+def test_a_plugin_built_for_another_wheel_or_lacking_a_style_is_refused_in_one_line(tmp_path):
+    library = tmp_path / "xcheckplugin.so"
+    library.write_bytes(plugin.check().read_bytes())
+    stamp = json.loads(plugin.check().with_suffix(".json").read_text())
+    library.with_suffix(".json").write_text(json.dumps({**stamp, "wheel": "2024.8.29.1.0"}))
+    with pytest.raises(plugin.PluginError, match=rf"built for the lammps wheel 2024.8.29.1.0, installed is "
+                                                 rf"{re.escape(plugin.wheel_version())}: run `make setup`"):
+        plugin.check(library)
+    library.with_suffix(".json").write_text(json.dumps(stamp))
+    assert plugin.check(library) == library
+    with pytest.raises(plugin.PluginError, match=r"has no fix style 'sph/regularize' \(it has sph/regularise\)"):
+        plugin.check(library, (("fix", "sph/regularize"),))
+    with pytest.raises(plugin.PluginError, match="is not built: run `make setup`"):
+        plugin.check(tmp_path / "elsewhere.so")
+
+
+def test_a_filtered_scene_with_no_plugin_is_refused_before_any_engine_starts(tmp_path, monkeypatch, capsys):
+    from xcheck.cli import main
+    monkeypatch.setattr(plugin, "LIBRARY", tmp_path / "missing.so")
+    out = tmp_path / "run"
+    code = main(["run", str(Path(__file__).parents[1] / "scenes" / "migration_sphere.toml"), "--method", "sph",
+                 "--out", str(out)])
+    assert code == 2 and "is not built: run `make setup`" in capsys.readouterr().err
+    assert not any(out.glob("**/log.lammps"))
