@@ -9,10 +9,9 @@ import numpy as np
 
 from core import analytic, units
 from core.record import Failed, RunRecord, outcome
-from sph_case import walls
+from sph_case import plugin, walls
 from sph_case.deck import (BLOWUP_DENSITY_SPREAD, NEIGHBOUR_SKIN, STOP_FILE, Layout, h, particle_mass,
-                           regularise_variables, spacing,
-                           stable_step)
+                           regularise_variables, spacing, stable_step)
 from sph_case.lammps import execute
 
 DRAG_DECK = Path(__file__).with_name("sphere_drag.lmp")
@@ -137,6 +136,8 @@ def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_r
     The deck's viscosity is calibrated as the scenes' is (Morris' effective viscosity = nominal).
     `density_filter` (an sph.density_filter choice, every `filter_every` steps) shows what a filter
     does to the body's effective size; the shipped calibration is unfiltered."""
+    if density_filter != "none":
+        plugin.check()              # the deck's fix sph/regularise: built, current, loadable
     um, nu = units.LENGTH, viscosity / density
     n = drag_cell(cutoff, dx, radius)
     cell = n * dx

@@ -191,7 +191,8 @@ def regularise_variables(density_filter: str, particle_shift: str, shift_coeffic
         args += [f"plane {axis} {lo:.10g} {hi:.10g}" for axis, lo, hi in planes]
     used = density_filter != "none" or particle_shift != "none"
     return {"regularise": "yes" if used else "no", "plugin": str(plugin.LIBRARY),
-            "filtered_types": " ".join(map(str, FILTERED_TYPES.get(density_filter, (kernels.FLUID_TYPE,)))),
+            # quoted: an index variable of several words would be several values, ${...} the first alone
+            "filtered_types": '"' + " ".join(map(str, FILTERED_TYPES.get(density_filter, (kernels.FLUID_TYPE,)))) + '"',
             "regularise_args": '"' + " ".join(args) + '"'}
 
 

@@ -273,8 +273,8 @@ def test_sph_sphere_spins_at_half_the_shear_rate_with_its_own_pairs(tmp_path, pa
 
 
 def test_regularised_fluid_holds_its_density_and_keeps_the_sphere_spinning_at_half_the_shear_rate(tmp_path):
-    """sph.density_filter = shepard and sph.particle_shift = fickian (the lammps module drives the
-    deck, the plugin's fix sph/regularise): over the same 20 us the sphere test above spreads the fluid
+    """sph.density_filter = shepard and sph.particle_shift = fickian (the plugin's fix sph/regularise,
+    in plain lmp): over the same 20 us the sphere test above spreads the fluid
     density by 0.68% uncorrected, 0.25% filtered (measured); the spin stays at half the shear rate."""
     scene = load("jeffery_l2.toml", *SMALL_JEFFERY, "particle.semi_axes=[1.5e-6, 1.5e-6, 1.5e-6]",
                  "run.end_time=2e-5", "sph.body_pairs=interacting", "sph.density_filter=shepard",

@@ -12,7 +12,6 @@ from core import orientation, record as records
 from core.engine import ENGINES
 from core.scene import SceneError
 from sph_case import lammps, migration as sph_migration
-from sph_case.case import REGULARISE_SHARE
 from tests.conftest import LOGS, SCENES, load
 from xcheck.cli import main
 
@@ -243,11 +242,12 @@ def test_a_flow_faster_than_any_liquid_flow_is_refused_in_every_kind_naming_its_
     assert line.startswith(setting.split("=")[0] + " = ") and "allowed: <= 150 m/s" in line
 
 
-def test_the_plan_charges_the_density_filter_its_measured_share():
-    """The migration scenes filter their densities: the plan's core-hours include the driver's time."""
+def test_the_plan_of_a_filtered_deck_is_the_unfiltered_deck_s():
+    """The migration scenes filter their densities: in C++, at a few per cent of the step (docs/stability.md),
+    so the plan's core-hours are the unfiltered deck's."""
     filtered, stock = (ENGINES["sph"].plan(load("migration_sphere.toml", *s)) for s in ((), ("sph.density_filter=none",)))
     assert load("migration_sphere.toml")["sph.density_filter"] == "shepard_all"
-    assert filtered["core_hours_per_simulated_ms"] == pytest.approx(stock["core_hours_per_simulated_ms"] / (1 - REGULARISE_SHARE))
+    assert filtered["core_hours_per_simulated_ms"] == stock["core_hours_per_simulated_ms"]
 
 
 def test_the_plan_says_whether_a_turn_in_place_leaves_the_kernel_s_reach_to_the_walls():

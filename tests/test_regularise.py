@@ -73,7 +73,8 @@ read_data data.txt
 mass * {DX**3!r}
 comm_modify cutoff {H + 0.5}
 plugin load {plugin.check()}
-group filtered type {filtered}
+variable filtered_types index "{filtered}"
+group filtered type ${{filtered_types}}
 group fluid type 1
 fix regularise filtered sph/regularise 1 cutoff {H} {fix_args}
 compute rho all sph/rho/atom
@@ -325,9 +326,26 @@ def test_the_scene_s_corrections_choose_the_plugin_fix_and_its_arguments(tmp_pat
     assert "sph_case.remesh" not in sph.deck_command(deck, 2) and "-in" in sph.deck_command(deck, 2)
     assert re.search(r"^variable\s+regularise index (\S+)", text, re.M)[1] == ("no" if fix is None else "yes")
     if fix is not None:
-        assert re.search(r"^variable\s+filtered_types index (.+)$", text, re.M)[1] == fix[0]
+        assert re.search(r"^variable\s+filtered_types index (.+)$", text, re.M)[1] == f'"{fix[0]}"'
         args = re.search(r'^variable\s+regularise_args index "(.+)"$', text, re.M)[1]
         assert args.startswith(fix[1]) and ("plane z" in args and "plane y" in args) == (shifted == "fickian")
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("density, filtered", [("shepard_all", ("fluid", "wall", "body")), ("shepard_walls", ("fluid", "wall")),
+                                               ("shepard", ("fluid",)), ("summation", ("fluid",))])
+def test_the_deck_s_fix_resets_the_densities_of_its_filter_s_particles(tmp_path, density, filtered):
+    """The held sphere's deck set up in lmp (no step run): the fix's group is the filter's types, all of them."""
+    from sph_case import lift
+    from tests.conftest import load
+    deck, _, _ = lift.write_deck(load("lift_sphere.toml", "lift.positions=[0.2]", f"sph.density_filter={density}"), tmp_path)
+    head, _ = split_deck(deck.read_text())
+    deck.write_text(head + 'print "XCHECK filtered $(count(filtered)) fluid $(count(fluid)) wall $(count(wall)) body $(count(body))"\n')
+    done = subprocess.run(sph.lammps_command(1) + ["-in", deck.name, "-log", "none", "-nocite"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    counts = dict(zip(*[iter(re.search(r"^XCHECK (filtered .+)$", done.stdout, re.M)[1].split())] * 2))
+    assert int(float(counts["filtered"])) == sum(int(float(counts[group])) for group in filtered)
+    assert all(int(float(counts[group])) > 0 for group in ("fluid", "wall", "body"))
 
 
 def test_the_corrections_share_of_the_run_is_read_from_the_log():

@@ -21,7 +21,8 @@ own binning, not by a neighbour list: the decks exclude wall-wall and body-body 
 and a wall's or a body's density needs them. The ghosts' densities are those of the step's last
 forward communication; a moved particle's ghosts follow at the next step's.
 Global vector: [1] calls so far, [2] seconds spent in them (the slowest rank), [3] seconds since the
-fix was made (its share of the run: [2] / [3]). */
+fix was made (its share of the run: [2] / [3]); [2] and [3] are reduced over the ranks, so every rank
+must ask for them together (a thermo keyword, print, an equal-style variable), never one alone. */
 
 #include "fix_sph_regularise.h"
 
@@ -47,8 +48,8 @@ FixSPHRegularise::FixSPHRegularise(LAMMPS *lmp, int narg, char **arg) :
     created(MPI_Wtime())
 {
   if (narg < 6) error->all(FLERR, "fix sph/regularise: expected N cutoff h [density ...] [shift ...] [plane ...]");
-  every = utils::inumeric(FLERR, arg[3], false, lmp);
-  if (every <= 0) error->all(FLERR, "fix sph/regularise: N = {} must be positive", arg[3]);
+  nevery = utils::inumeric(FLERR, arg[3], false, lmp);
+  if (nevery <= 0) error->all(FLERR, "fix sph/regularise: N = {} must be positive", arg[3]);
   vector_flag = 1;
   size_vector = 3;
   global_freq = 1;
@@ -127,12 +128,12 @@ void FixSPHRegularise::setup(int)
 {
   if (comm->get_comm_cutoff() < cutoff)
     error->all(FLERR, "fix sph/regularise: the ghosts reach {}, less than the cutoff {}", comm->get_comm_cutoff(), cutoff);
-  if (update->ntimestep % every == 0) regularise();
+  if (update->ntimestep % nevery == 0) regularise();
 }
 
 void FixSPHRegularise::post_force(int)
 {
-  if (update->ntimestep % every == 0) regularise();
+  if (update->ntimestep % nevery == 0) regularise();
 }
 
 double FixSPHRegularise::compute_vector(int n)
@@ -156,8 +157,9 @@ void FixSPHRegularise::bin(int nall, double *lo, int *cells)
   const double width = cutoff / CELLS_PER_CUTOFF;
   double hi[3];
   for (int d = 0; d < 3; d++) lo[d] = hi[d] = nall ? x[0][d] : 0.0;
-  for (int i = 1; i < nall; i++)
+  for (int i = 0; i < nall; i++)
     for (int d = 0; d < 3; d++) {
+      if (!std::isfinite(x[i][d])) error->one(FLERR, "fix sph/regularise: a particle's position is not finite (a blow-up)");
       lo[d] = std::min(lo[d], x[i][d]);
       hi[d] = std::max(hi[d], x[i][d]);
     }

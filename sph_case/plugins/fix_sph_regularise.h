@@ -26,7 +26,6 @@ class FixSPHRegularise : public Fix {
     double lo, hi;
   };
 
-  int every;
   double cutoff;
   Density density;
   double rho0, lattice_sum;    // summation: rho0 x kernel sum / the perfect lattice's sum
