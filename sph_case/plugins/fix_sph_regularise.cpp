@@ -147,7 +147,7 @@ double FixSPHRegularise::compute_vector(int n)
 // every particle, local and ghost, into cells at least h/2 wide over their bounding box, sorted by
 // cell with its position, mass and volume packed: the neighbours within h of a particle are then 25
 // contiguous runs (5 x 5 rows of 5 cells along x), read in order
-static constexpr int CELLS_PER_CUTOFF = 2;
+static constexpr int CELLS_PER_CUTOFF = 3;
 
 void FixSPHRegularise::bin(int nall, double *lo, int *cells)
 {
@@ -208,36 +208,67 @@ void FixSPHRegularise::regularise()
   moves.assign(3 * static_cast<size_t>(nlocal), 0.0);
   const double h2 = cutoff * cutoff, gradient_scale = LUCY_GRADIENT / std::pow(cutoff, 5);
 
+  // each pair once (a half stencil: the rows ahead in z and y, and along its own row the particles after
+  // it), both particles' sums taken from it where they are targets: the fix's own particles on this rank
   const double width = cutoff / CELLS_PER_CUTOFF;
-  for (int k = 0; k < nall; k++) {    // in cell order: the neighbours of consecutive targets are near in memory
+  target.assign(nall, 0);
+  for (int k = 0; k < nall; k++) {
     const int i = order[k];
-    if (i >= nlocal) continue;
-    const bool filtered = density != NONE && (mask[i] & groupbit);
-    const bool shifted = shifting && (mask[i] & shift_groupbit);
-    if (!filtered && !shifted) continue;
+    target[k] = i < nlocal && ((density != NONE && (mask[i] & groupbit)) || (shifting && (mask[i] & shift_groupbit)));
+  }
+  sums.assign(5 * static_cast<size_t>(nall), 0.0);    // sum m_j W_ij, sum V_j W_ij, sum V_j (1 - q)^2 (x_i - x_j)
+  for (int k = 0; k < nall; k++) {
+    const double *own = &sorted[5 * static_cast<size_t>(k)];
+    double *mine = &sums[5 * static_cast<size_t>(k)];
+    if (target[k]) {    // itself, at q = 0
+      mine[0] += own[3];
+      mine[1] += own[4];
+    }
     int c[3];
-    for (int d = 0; d < 3; d++) c[d] = std::min(cells[d] - 1, static_cast<int>((x[i][d] - lo[d]) / width));
+    for (int d = 0; d < 3; d++) c[d] = std::min(cells[d] - 1, static_cast<int>((own[d] - lo[d]) / width));
     const int x_first = std::max(0, c[0] - CELLS_PER_CUTOFF), x_last = std::min(cells[0] - 1, c[0] + CELLS_PER_CUTOFF);
-    double mass_sum = 0.0, volume_sum = 0.0, gradient[3] = {0.0, 0.0, 0.0};
-    for (int kz = std::max(0, c[2] - CELLS_PER_CUTOFF); kz <= std::min(cells[2] - 1, c[2] + CELLS_PER_CUTOFF); kz++)
-      for (int ky = std::max(0, c[1] - CELLS_PER_CUTOFF); ky <= std::min(cells[1] - 1, c[1] + CELLS_PER_CUTOFF); ky++) {
+    for (int kz = c[2]; kz <= std::min(cells[2] - 1, c[2] + CELLS_PER_CUTOFF); kz++)
+      for (int ky = kz == c[2] ? c[1] : std::max(0, c[1] - CELLS_PER_CUTOFF); ky <= std::min(cells[1] - 1, c[1] + CELLS_PER_CUTOFF); ky++) {
         const int row = (kz * cells[1] + ky) * cells[0];
-        const double *packed = &sorted[5 * static_cast<size_t>(cell_start[row + x_first])];
-        const double *end = &sorted[5 * static_cast<size_t>(cell_start[row + x_last + 1])];
-        for (; packed < end; packed += 5) {
-          const double dx = x[i][0] - packed[0], dy = x[i][1] - packed[1], dz = x[i][2] - packed[2];
+        const int first = kz == c[2] && ky == c[1] ? k + 1 : cell_start[row + x_first];
+        const int last = cell_start[row + x_last + 1];
+        for (int m = first; m < last; m++) {
+          if (!target[k] && !target[m]) continue;
+          const double *other = &sorted[5 * static_cast<size_t>(m)];
+          const double dx = own[0] - other[0], dy = own[1] - other[1], dz = own[2] - other[2];
           const double r2 = dx * dx + dy * dy + dz * dz;
           if (r2 > h2) continue;
           const double gap = 1.0 - std::sqrt(r2) / cutoff;
           const double w = (4.0 - 3.0 * gap) * gap * gap * gap;    // (1 + 3q)(1 - q)^3
-          mass_sum += packed[3] * w;
-          volume_sum += packed[4] * w;
-          const double g = packed[4] * gap * gap;
-          gradient[0] += g * dx;
-          gradient[1] += g * dy;
-          gradient[2] += g * dz;
+          const double g2 = gap * gap;
+          if (target[k]) {
+            const double g = other[4] * g2;
+            mine[0] += other[3] * w;
+            mine[1] += other[4] * w;
+            mine[2] += g * dx;
+            mine[3] += g * dy;
+            mine[4] += g * dz;
+          }
+          if (target[m]) {
+            double *theirs = &sums[5 * static_cast<size_t>(m)];
+            const double g = own[4] * g2;
+            theirs[0] += own[3] * w;
+            theirs[1] += own[4] * w;
+            theirs[2] -= g * dx;
+            theirs[3] -= g * dy;
+            theirs[4] -= g * dz;
+          }
         }
       }
+  }
+  for (int k = 0; k < nall; k++) {
+    if (!target[k]) continue;
+    const int i = order[k];
+    const bool filtered = density != NONE && (mask[i] & groupbit);
+    const bool shifted = shifting && (mask[i] & shift_groupbit);
+    const double mass_sum = sums[5 * static_cast<size_t>(k)], volume_sum = sums[5 * static_cast<size_t>(k) + 1];
+    double gradient[3] = {sums[5 * static_cast<size_t>(k) + 2], sums[5 * static_cast<size_t>(k) + 3],
+                          sums[5 * static_cast<size_t>(k) + 4]};
     if (filtered)
       new_rho[i] = density == SHEPARD ? mass_sum / volume_sum : rho0 * mass_sum / (mass_of(i) * lattice_sum);
     if (shifted) {

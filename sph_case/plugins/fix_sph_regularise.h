@@ -41,7 +41,8 @@ class FixSPHRegularise : public Fix {
   // every particle, local and ghost, sorted by cell (x fastest): a row of cells along x is one range
   std::vector<int> cell_start, order;
   std::vector<double> sorted;    // x, y, z, m, m / rho of each sorted particle
-  std::vector<double> new_rho, moves;
+  std::vector<char> target;     // each sorted particle: one of the fix's own on this rank
+  std::vector<double> sums, new_rho, moves;
 
   void regularise();
   void bin(int nall, double *lo, int *cells);
