@@ -160,7 +160,7 @@ def run_sphere_drag(run_dir: Path, cutoff: float, dx: float, radius: float, np_r
               "mu": mu_deck * units.VISCOSITY, "h": cutoff * um, "skin": NEIGHBOUR_SKIN * cutoff * um,
               "g": g * units.ACCELERATION, "dt": step * units.TIME, "max_spread": BLOWUP_DENSITY_SPREAD,
               "check_every": check, "progress_every": check // 10, "max_chunks": DRAG_MAX_DECAYS, "stop_file": STOP_FILE,
-              "filter_every": filter_every, "remesh_chunks": 0,
+              "density_filter": density_filter, "filter_every": filter_every, "remesh_chunks": 0,
               **regularise_variables(density_filter, "none", 0.0, cutoff * um, [dx * um] * 3, density * units.DENSITY)}
     deck = run_dir / "in.drag.lmp"
     deck.write_text(f"# sphere drag calibration: h = {cutoff * um:g} um, dx = {dx * um:.4g} um, "
