@@ -7,11 +7,28 @@ an exception in the watcher, Ctrl-C or SIGTERM never leaves an engine running.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 from typing import Callable, Sequence
 
 TERMINATE_GRACE_S = 10.0
+
+
+def machine_memory() -> int:
+    """This machine's physical memory [bytes]."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def memory_refusal(settings: str, count: int, items: str, bytes_each: float, basis: str) -> str | None:
+    """One line refusing a run of `count` `items` (atoms, cells) at `bytes_each` when they need more than
+    this machine's memory, naming the `settings` that size it; None where they fit."""
+    need, have = count * bytes_each, machine_memory()
+    if need <= have:
+        return None
+    return (f"{settings}: {count} {items}, about {need / 2**30:.3g} GiB at {bytes_each / 1e3:.2g} kB each ({basis}), "
+            f"more than this machine's {have / 2**30:.3g} GiB of memory, allowed: at most {have / bytes_each:.3g} "
+            f"{items} here (a smaller channel or a coarser resolution), or a machine with more memory")
 
 
 class LogTail:

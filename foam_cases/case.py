@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from foamlib import FoamCase, FoamFile
 
-from core import units
+from core import process, units
 from core.engine import Engine
 from core.record import RunRecord, Unstable, outcome
 from core.scene import AUTO, MIN_ACROSS, SceneError, key, positive
@@ -28,6 +28,9 @@ from foam_cases.openfoam import clone, decompose, stage
 
 TEMPLATE = Path(__file__).with_name("duct")
 STEP_IN_DECAYS = 100.0          # implicit step length in slowest decay times
+# pimpleFoam's peak memory a cell, marginal: the demo duct at 20 000 and 80 000 cells peaked at 134 and 260 MB
+# (snappyHexMesh, for a body, peaks higher: the refusal below is a floor)
+BYTES_PER_CELL = 2.1e3
 RESIDUAL = re.compile(r"Solving for Ux, Initial residual = ([-+0-9.eE]+)")
 
 
@@ -116,6 +119,23 @@ def run_field(scene, run_dir: Path, np_ranks: int = 1, say=print):
     return record, samples
 
 
+def background_cells(scene, cell: float) -> int:
+    """The background mesh's cells at this size over the channel's section and its periodic length (a
+    duct has one cell along x); a body's refinement adds to them."""
+    along = 1 if scene.observable == "field" else max(1, round(scene["channel.length"] / cell))
+    return max(1, round(scene["channel.width"] / cell)) * max(1, round(scene["channel.height"] / cell)) * along
+
+
+def refuse_beyond_memory(scene, cell: float, resolution_key: str) -> None:
+    """One line, before any engine starts, where the background mesh alone would need more than this machine's memory."""
+    keys = ["channel.width", "channel.height"] + ([] if scene.observable == "field" else ["channel.length"])
+    settings = ", ".join(f"{k} = {scene[k]!r}" for k in keys + [resolution_key])
+    refusal = process.memory_refusal(settings, background_cells(scene, cell), "background cells", BYTES_PER_CELL,
+                                     "OpenFOAM's peak, measured")
+    if refusal:
+        raise SceneError([refusal])
+
+
 def coarsest_cells(scene) -> int:
     """The background cells across of the coarsest mesh a lift (two meshes) or a lift map (foam.map_meshes) solves."""
     return min(liftmap.meshes(scene)) if scene.observable == "trajectory" else lift.coarse_cells(scene)
@@ -152,6 +172,8 @@ class Foam(Engine, method="foam"):
     }
 
     def check(self, scene) -> None:
+        refuse_beyond_memory(scene, min(scene["channel.width"], scene["channel.height"]) / scene["foam.cells_across"],
+                             "foam.cells_across")
         if scene.observable == "field" and min(cells(scene)) < MIN_ACROSS:
             raise SceneError([f"foam.cells_across = {scene['foam.cells_across']!r}: allowed: >= {MIN_ACROSS}"])
         if scene.observable in ("force", "trajectory"):
@@ -262,6 +284,7 @@ class Overset(Engine, method="overset"):
     }
 
     def check(self, scene) -> None:
+        refuse_beyond_memory(scene, overset.background_cell(scene), "overset.cells_across")
         if scene.observable == "trajectory":
             oversetduct.check_room(scene)
         else:

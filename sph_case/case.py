@@ -32,6 +32,9 @@ PLAN_THROUGHPUT = 0.25e6
 # at a low Re the scene's c0 = factor x U_max leaves the viscous stress, not the inertia, compressing the
 # fluid (the shipped scenes: 0.03-0.3%; the lift scene at Re = 1 with the factor 10: 1.3%)
 VISCOUS_COMPRESSION = 0.01
+# LAMMPS' own memory count, per atom with its ghosts: 0.86 kB on migration_prolate, 0.99 kB on migration_sphere
+# (2 ranks, "Per MPI rank memory allocation")
+BYTES_PER_ATOM = 1.0e3
 OBSERVABLES = {"field": field, "rotation": rotation, "force": lift, "trajectory": migration}   # each writes its deck, runs it
 
 PROBE = """
@@ -184,7 +187,12 @@ class Sph(Engine, method="sph"):
                           f"allowed: auto or {v['fluid.density']!r} (fluid.density)")
         if errors:
             raise SceneError(errors)
-        layout(scene)                   # the wall calibration's range
+        lay = layout(scene)             # and the wall calibration's range
+        sizes = ["channel.width", "channel.height", "sph.spacing" if "sph.spacing" in given else "sph.smoothing_length"]
+        settings = ", ".join(f"{k} = {v[k]!r}" for k in sizes) + f" (periodic length {periodic_length(scene):.3g} m)"
+        refusal = process.memory_refusal(settings, lay.atoms, "SPH atoms", BYTES_PER_ATOM, "LAMMPS' own count")
+        if refusal:
+            raise SceneError([refusal])
         if corrected(scene):
             plugin.check()              # the deck's fix sph/regularise: built, current, loadable
 

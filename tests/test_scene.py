@@ -6,7 +6,7 @@ import pytest
 import xcheck
 from core import engine, scene as scenes
 from xcheck.cli import main
-from tests.conftest import DUCT, ROOT, load
+from tests.conftest import DUCT, ROOT, SCENES, load
 
 
 def errors_of(*overrides, methods=()):
@@ -237,3 +237,20 @@ def test_calibrated_body_outside_the_body_calibration_is_refused():
     [line] = caught.value.lines
     assert line.startswith("sph.body_treatment = 'calibrated': h/dx = 2") and "sph.body_treatment=lattice" in line
     engine.check(load("jeffery_l2.toml", "sph.spacing=1e-6", "sph.body_treatment=lattice"), ["sph"])
+
+
+@pytest.mark.parametrize("scene, method, expected", [
+    ("migration_sphere.toml", "sph", "channel.width = 1.0, channel.height = 1.2e-05, sph.spacing = 5e-07 "
+                                     "(periodic length 1.6e-05 m): 1984006944 SPH atoms, about 1.85e+03 GiB"),
+    ("duct.toml", "foam", "channel.width = 1.0, channel.height = 1e-05, foam.cells_across = 20: 40000000 background cells"),
+    ("lift_sphere.toml", "foam", "channel.width = 1.0, channel.height = 1.2e-05, channel.length = 1.6e-05, "
+                                 "foam.cells_across = 16: ")])
+def test_a_run_that_cannot_fit_the_machine_is_refused_before_it_starts_with_its_size(tmp_path, capsys, scene, method,
+                                                                                      expected):
+    """A typo (channel.width = 1 for 24e-6) would have LAMMPS allocate two billion atoms, or blockMesh forty
+    million cells: refused in one line, naming the settings, the size and this machine's memory."""
+    code = main(["run", str(SCENES / scene), "--method", method, "--plan", "--set", "channel.width=1",
+                 "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and expected in err[0], err
+    assert "more than this machine's" in err[0] and "of memory, allowed: at most" in err[0]
