@@ -96,8 +96,8 @@ class Sph(Engine, method="sph"):
         "sph.density_filter": key("str", "none", "none: the density as the continuity equation integrates it; "
                                   "shepard: each fluid particle's density replaced by its Shepard kernel average "
                                   "every sph.filter_every steps (the fix sph/regularise of sph_case/plugins/); "
-                                  "shepard_walls: the wall particles' too (the body's left to keep its calibrated size); shepard_all: the "
-                                  "wall and body particles' too; summation: each fluid particle's density set to its "
+                                  "shepard_walls: the wall particles' too (the body's left to keep its calibrated "
+                                  "size); shepard_all: the wall and body particles' too; summation: each fluid particle's density set to its "
                                   "kernel sum (a gap in the particles' arrangement lowers it)",
                                   choices=("none", "shepard", "shepard_walls", "shepard_all", "summation")),
         "sph.particle_shift": key("str", "none", "none: fluid particles move with their velocity only; fickian: each "
@@ -204,15 +204,13 @@ class Sph(Engine, method="sph"):
     def plan(self, scene) -> dict:
         """Atoms, time step and steps to run.end_time (an upper bound where the run stops on a
         criterion), and the core-hours they take at the measured PLAN_THROUGHPUT (a remesh's time not
-        counted); for a free particle,
-        whether a turn in place keeps it the kernel's reach from the walls."""
+        counted); for a free particle, whether a turn in place keeps it the kernel's reach from the walls."""
         lay, step = layout(scene), dt(scene)
         steps = math.ceil(scene.end_time / step)
-        throughput = PLAN_THROUGHPUT
         out = {"atoms": lay.atoms, "dt_s": step, "steps_to_end_time": steps,
-               "core_hours_to_end_time": lay.atoms * steps / throughput / 3600,
-               "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / throughput / 3600,
-               "throughput_per_core": throughput}
+               "core_hours_to_end_time": lay.atoms * steps / PLAN_THROUGHPUT / 3600,
+               "core_hours_per_simulated_ms": lay.atoms * 1e-3 / step / PLAN_THROUGHPUT / 3600,
+               "throughput_per_core": PLAN_THROUGHPUT}
         if scene.observable == "trajectory":
             # a turning particle sweeps the sphere of its semi-major axis: a gap below the kernel's reach
             # there is under-resolved (the scaled campaign's 12.8 um prolate passed the wall at 0.22 um)

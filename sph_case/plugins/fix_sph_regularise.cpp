@@ -144,9 +144,9 @@ double FixSPHRegularise::compute_vector(int n)
   return slowest;
 }
 
-// every particle, local and ghost, into cells at least h/2 wide over their bounding box, sorted by
-// cell with its position, mass and volume packed: the neighbours within h of a particle are then 25
-// contiguous runs (5 x 5 rows of 5 cells along x), read in order
+// every particle, local and ghost, into cells at least h/3 wide over their bounding box, sorted by
+// cell with its position, mass and volume packed: the neighbours within h of a particle are then rows
+// of 7 cells along x, each one contiguous run (h/3 was quicker than h/2 and h/4, measured)
 static constexpr int CELLS_PER_CUTOFF = 3;
 
 void FixSPHRegularise::bin(int nall, double *lo, int *cells)
@@ -197,9 +197,7 @@ void FixSPHRegularise::regularise()
   const int nlocal = atom->nlocal, nall = nlocal + atom->nghost;
   double **x = atom->x;
   double *rho = atom->rho;
-  const int *mask = atom->mask, *type = atom->type;
-  const double *rmass = atom->rmass, *mass = atom->mass;
-  auto mass_of = [&](int j) { return rmass ? rmass[j] : mass[type[j]]; };
+  const int *mask = atom->mask;
 
   double lo[3];
   int cells[3];
@@ -266,11 +264,10 @@ void FixSPHRegularise::regularise()
     const int i = order[k];
     const bool filtered = density != NONE && (mask[i] & groupbit);
     const bool shifted = shifting && (mask[i] & shift_groupbit);
-    const double mass_sum = sums[5 * static_cast<size_t>(k)], volume_sum = sums[5 * static_cast<size_t>(k) + 1];
-    double gradient[3] = {sums[5 * static_cast<size_t>(k) + 2], sums[5 * static_cast<size_t>(k) + 3],
-                          sums[5 * static_cast<size_t>(k) + 4]};
+    const double *total = &sums[5 * static_cast<size_t>(k)], own_mass = sorted[5 * static_cast<size_t>(k) + 3];
+    double gradient[3] = {total[2], total[3], total[4]};
     if (filtered)
-      new_rho[i] = density == SHEPARD ? mass_sum / volume_sum : rho0 * mass_sum / (mass_of(i) * lattice_sum);
+      new_rho[i] = density == SHEPARD ? total[0] / total[1] : rho0 * total[0] / (own_mass * lattice_sum);
     if (shifted) {
       double size = 0.0;
       for (double &g : gradient) {
